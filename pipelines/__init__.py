@@ -1,0 +1,1 @@
+"""How stages chain: the night pipeline, the CLI, audits, capture and the dask runner."""

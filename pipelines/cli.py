@@ -1,0 +1,187 @@
+"""The ``skyrange`` command line.
+
+Core commands live here (stages, nights, run, audit); every module in ``pipelines.commands``
+adds its own through ``register(subparsers)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import pkgutil
+import sys
+from typing import Any
+
+import stages as _stages  # noqa: F401  (registers the product's stages)
+from schemas import ENV_VAR, Archive
+from schemas.errors import ContractError
+from stages.base import STAGES
+
+from . import commands
+from .audit import audit_night
+from .runner import run_stage, stage_order
+
+__all__ = ["main", "build_parser", "archive_from"]
+
+
+def archive_from(args: argparse.Namespace) -> Archive:
+    """The archive chosen by ``--archive``, else ``$SKYRANGE_ARCHIVE``, else ``./archive``."""
+    return Archive(getattr(args, "archive", None))
+
+
+def _parse_set(stage_cls, items: list[str]) -> Any:
+    values: dict[str, Any] = {}
+    types = {p["name"]: p["type"] for p in stage_cls.params()}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in types:
+            raise ContractError(f"--set {item!r}: expected KEY=VALUE with KEY one of "
+                                f"{sorted(types) or 'nothing (the stage has no parameters)'}")
+        typ = types[key]
+        if typ == "bool":
+            if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ContractError(f"--set {key}: {raw!r} is not a boolean")
+            values[key] = raw.lower() in ("true", "1", "yes")
+        elif typ in ("int", "float"):
+            try:
+                values[key] = int(raw) if typ == "int" else float(raw)
+            except ValueError:
+                raise ContractError(f"--set {key}: {raw!r} is not a {typ}") from None
+        else:
+            values[key] = raw
+    return stage_cls.config_from(values) if values else None
+
+
+def cmd_stages(args: argparse.Namespace) -> int:
+    rows = []
+    for cls in stage_order():
+        rows.append({"name": cls.name, "version": cls.version,
+                     "doc": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
+                     "inputs": {k: c.artifact for k, c in cls.inputs.items()},
+                     "outputs": {k: c.artifact for k, c in cls.outputs.items()},
+                     "params": cls.params()})
+    if args.json:
+        print(json.dumps(rows, indent=2, default=str))
+        return 0
+    if not rows:
+        print("no stages registered")
+    for r in rows:
+        print(f"{r['name']} (version {r['version']}): {r['doc']}")
+        print("  inputs:  " + (", ".join(f"{k}={v}" for k, v in r["inputs"].items()) or "-"))
+        print("  outputs: " + ", ".join(f"{k}={v}" for k, v in r["outputs"].items()))
+        for p in r["params"]:
+            print(f"  --set {p['name']}={p['default']!r}  ({p['type']}) {p['doc']}")
+    return 0
+
+
+def cmd_nights(args: argparse.Namespace) -> int:
+    archive = archive_from(args)
+    nights = archive.nights()
+    if args.json:
+        print(json.dumps(nights))
+    elif not nights:
+        print(f"no nights in {archive.root} (set --archive or ${ENV_VAR})")
+    else:
+        print("\n".join(nights))
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    archive = archive_from(args)
+    if args.stage:
+        if args.stage not in STAGES:
+            raise ContractError(f"unknown stage {args.stage!r}; known: {', '.join(sorted(STAGES))}")
+        chosen = [STAGES[args.stage]]
+    else:
+        if args.set:
+            raise ContractError("--set needs --stage (parameters belong to one stage)")
+        chosen = stage_order()
+    if not chosen:
+        print("no stages registered: nothing to run")
+        return 0
+    for night in args.nights:
+        for cls in chosen:
+            config = _parse_set(cls, args.set or [])
+            result = run_stage(cls(config), archive, night, force=args.force)
+            extra = f" ({result.reason})" if result.reason else ""
+            print(f"{night} {result.stage}: {result.status}{extra}, "
+                  f"{len(result.outputs)} outputs, {result.seconds:.2f} s")
+    return 0
+
+
+def cmd_audit(args: argparse.Namespace) -> int:
+    archive = archive_from(args)
+    audits = audit_night(archive, args.night, args.stage)
+    if args.json:
+        print(json.dumps([{"stage": a.stage, "night": a.night, "ok": a.ok, "notes": a.notes,
+                           "outputs": [vars(o) for o in a.outputs]} for a in audits], indent=2))
+    else:
+        for a in audits:
+            print(f"{a.night} {a.stage}: {'identical' if a.ok else 'DIFFERS'}")
+            for note in a.notes:
+                print(f"  note: {note}")
+            for o in a.outputs:
+                print(f"  {o.verdict:9s} {o.path}" + (f": {o.detail}" if o.detail else ""))
+    return 0 if all(a.ok for a in audits) else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="skyrange",
+        description="Detect and range Earth-orbiting objects from synchronised stereo image "
+                    "pairs (Danescu et al., Sensors 2014).")
+    parser.add_argument("--archive", metavar="DIR",
+                        help=f"archive root (default: ${ENV_VAR}, else ./archive)")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("stages", help="list the stages with inputs, outputs and parameters")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_stages)
+
+    p = sub.add_parser("nights", help="list the nights in the archive")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_nights)
+
+    p = sub.add_parser("run", help="run the stages (or one) on nights; skips what is current")
+    p.add_argument("nights", nargs="+", metavar="NIGHT")
+    p.add_argument("--stage", help="run only this stage")
+    p.add_argument("--force", action="store_true", help="run even if the outputs are current")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a parameter of --stage (repeatable)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("audit", help="re-run stages from their provenance records and compare "
+                                     "(exit status 1 if anything differs)")
+    p.add_argument("night", metavar="NIGHT")
+    p.add_argument("--stage", help="audit only this stage")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_audit)
+
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"{commands.__name__}.{info.name}")
+        if hasattr(module, "register"):
+            module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ContractError, KeyError, FileNotFoundError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"skyrange: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,225 @@
+"""Running a stage on a night: resolve paths, record provenance, skip what is current.
+
+A stage's outputs are current when its provenance record shows the same stage version, the same
+parameters and the same inputs (by content hash), and every recorded output still has its
+recorded hash. Otherwise the stage runs: the old record is removed first (so a run killed half way
+never leaves a record that vouches for partial outputs), outputs are written atomically, outputs
+of the previous run that this run did not write are removed, and the new record is written last.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from schemas import (
+    Archive,
+    DataRef,
+    NightManifest,
+    get_artifact,
+    read_artifact,
+    sha256_file,
+    write_artifact,
+)
+from schemas.errors import ContractError
+from stages.base import STAGES, Stage, StageIO
+
+from . import provenance as prov
+
+__all__ = ["RunResult", "run_stage", "stage_order", "input_records", "ArchiveIO", "MissingInput"]
+
+log = logging.getLogger("skyrange.runner")
+
+
+class MissingInput(ContractError):
+    """A required input of a stage is not in the archive."""
+
+
+@dataclass
+class RunResult:
+    stage: str
+    night: str
+    status: str  # "ran" or "skipped"
+    outputs: list[DataRef] = field(default_factory=list)
+    seconds: float = 0.0
+    reason: str = ""
+
+
+def _producers() -> dict[str, str]:
+    out = {}
+    for name, cls in STAGES.items():
+        for conn in cls.outputs.values():
+            out[conn.artifact] = name
+    return out
+
+
+def stage_order(stages: Iterable[type[Stage]] | None = None) -> list[type[Stage]]:
+    """Stages sorted so that each runs after the stages whose outputs it reads."""
+    pool = {cls.name: cls for cls in (stages if stages is not None else STAGES.values())}
+    produced = {}
+    for cls in pool.values():
+        for conn in cls.outputs.values():
+            produced[conn.artifact] = cls.name
+    deps = {name: sorted({produced[c.artifact] for c in cls.inputs.values()
+                          if c.artifact in produced and produced[c.artifact] != name})
+            for name, cls in pool.items()}
+    order, done, visiting = [], set(), set()
+
+    def visit(name: str) -> None:
+        if name in done:
+            return
+        if name in visiting:
+            raise ContractError(f"stages form a cycle through {name!r}")
+        visiting.add(name)
+        for dep in deps[name]:
+            visit(dep)
+        visiting.discard(name)
+        done.add(name)
+        order.append(pool[name])
+
+    for name in sorted(pool):
+        visit(name)
+    return order
+
+
+def input_refs(stage: Stage | type[Stage], archive: Archive, night: str) -> dict[str, list]:
+    """Every existing instance of each declared input, for this night."""
+    out = {}
+    for key, conn in stage.inputs.items():
+        refs = archive.find(conn.artifact, night=night)
+        if not refs and not conn.optional:
+            producer = _producers().get(conn.artifact)
+            hint = (f"run stage {producer!r} first" if producer
+                    else "it is made outside the pipeline (simulate, ingest or capture)")
+            template = archive.root / get_artifact(conn.artifact).template
+            raise MissingInput(f"stage {stage.name}: input {key!r} ({conn.artifact}) has no "
+                               f"instance for night {night} (looked for {template}); {hint}")
+        out[key] = refs
+    return out
+
+
+def input_records(stage: Stage | type[Stage], archive: Archive, night: str) -> list[dict]:
+    records = []
+    for refs in input_refs(stage, archive, night).values():
+        for ref in refs:
+            records.append(prov.file_record(archive.root, ref.artifact, ref.id, ref.path))
+    return sorted(records, key=lambda r: (r["artifact"], r["path"]))
+
+
+class ArchiveIO(StageIO):
+    """The StageIO the runner gives a stage: reads from ``archive``, writes to ``out``."""
+
+    def __init__(self, stage: Stage, archive: Archive, night: str, out: Archive | None = None):
+        self.stage = stage
+        self.archive = archive
+        self.out = out or archive
+        self.night = night
+        self.log = logging.getLogger(f"skyrange.stage.{stage.name}")
+        self.written: list[DataRef] = []
+        self._manifest: NightManifest | None = None
+
+    def _conn(self, kind: str, key: str):
+        table = getattr(self.stage, kind)
+        if key not in table:
+            raise ContractError(f"stage {self.stage.name}: {key!r} is not one of its declared "
+                                f"{kind} ({', '.join(table) or 'none'}); declare it first")
+        return table[key]
+
+    def refs(self, connection: str, **data_id: str) -> list[DataRef]:
+        conn = self._conn("inputs", connection)
+        return self.archive.find(conn.artifact, night=self.night, **data_id)
+
+    def read(self, ref: DataRef) -> Any:
+        if ref.artifact not in {c.artifact for c in self.stage.inputs.values()}:
+            raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
+                                "not declare as an input")
+        return read_artifact(ref.artifact, ref.path)
+
+    def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
+        conn = self._conn("outputs", connection)
+        ref = self.out.ref(conn.artifact, night=self.night, **data_id)
+        write_artifact(conn.artifact, data, ref.path)
+        self.written.append(ref)
+        return ref
+
+    @property
+    def manifest(self) -> NightManifest:
+        if self._manifest is None:
+            if "night_manifest" not in {c.artifact for c in self.stage.inputs.values()}:
+                raise ContractError(f"stage {self.stage.name}: uses the night manifest; declare "
+                                    "Connection('night_manifest', prerequisite=True) as an input")
+            self._manifest = self.archive.manifest(self.night)
+        return self._manifest
+
+
+def _params(stage: Stage) -> dict[str, Any]:
+    return dict(sorted(dataclasses.asdict(stage.config).items()))
+
+
+def _is_current(record: dict | None, stage: Stage, params: dict, inputs: list[dict],
+                archive: Archive) -> tuple[bool, str]:
+    if record is None:
+        return False, "no provenance record"
+    if record.get("stage_version") != stage.version:
+        return False, f"stage version {record.get('stage_version')} -> {stage.version}"
+    if record.get("params") != params:
+        return False, "parameters changed"
+    if record.get("inputs") != inputs:
+        return False, "inputs changed"
+    for out in record.get("outputs", []):
+        path = archive.root / out["path"]
+        if not path.is_file() or sha256_file(path) != out["sha256"]:
+            return False, f"output {out['path']} missing or changed"
+    return True, "up to date"
+
+
+def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False,
+              out: Archive | None = None, record: bool = True) -> RunResult:
+    """Run ``stage`` on ``night`` unless its outputs are current (or ``force``).
+
+    ``out`` redirects the outputs (and the record) to another archive root: ``audit`` uses it to
+    re-run into a temporary folder.
+    """
+    archive.night_dir(night)
+    target = out or archive
+    params = _params(stage)
+    inputs = input_records(stage, archive, night)
+    rec_path = target.provenance_path(night, stage.name)
+    previous = prov.read_record(rec_path)
+    if not force and out is None:
+        current, why = _is_current(previous, stage, params, inputs, archive)
+        if current:
+            log.info("%s %s: skipped (%s)", night, stage.name, why)
+            return RunResult(stage.name, night, "skipped", reason=why)
+    rec_path.unlink(missing_ok=True)
+    started = time.time()
+    io = ArchiveIO(stage, archive, night, out=target)
+    stage.run_night(io)
+    written = sorted(set(io.written))
+    if previous is not None and out is None:
+        keep = {target.relative(r.path) for r in written}
+        for old in previous.get("outputs", []):
+            if old["path"] not in keep:
+                (target.root / old["path"]).unlink(missing_ok=True)
+    finished = time.time()
+    if record:
+        prov.write_record(rec_path, {
+            "format": prov.RECORD_FORMAT, "stage": stage.name, "stage_version": stage.version,
+            "night": night, "params": params, "inputs": inputs,
+            "outputs": sorted((prov.file_record(target.root, r.artifact, r.id, r.path)
+                               for r in written), key=lambda r: (r["artifact"], r["path"])),
+            "git": prov.git_state(), "packages": prov.package_versions(), "host": prov.host(),
+            "started_utc": _iso(started), "finished_utc": _iso(finished),
+        })
+    log.info("%s %s: ran in %.2f s, %d outputs", night, stage.name, finished - started,
+             len(written))
+    return RunResult(stage.name, night, "ran", written, finished - started)
+
+
+def _iso(t: float) -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t)) + f".{int(t % 1 * 1e3):03d}Z"
+

@@ -1,0 +1,33 @@
+"""The data contract of skyrange: artifact types, schemas, the raw frame, the archive.
+
+Imports nothing else of the project.
+"""
+
+from . import definitions as definitions
+from ._io import atomic_write, sha256_file
+from .archive import ENV_VAR, Archive, DataRef, default_root
+from .artifacts import ARTIFACTS, DIMENSIONS, ArtifactType, get_artifact, register
+from .errors import ContractError, FrameError, IdError, ManifestError, SchemaError
+from .frames import REQUIRED_KEYWORDS, FrameHeader, read_raw_frame, read_raw_header, write_raw_frame
+from .ids import validate_id
+from .manifest import (
+    CameraSpec,
+    NightManifest,
+    RegionSpec,
+    ScheduleEntry,
+    StationSpec,
+    read_manifest,
+    write_manifest,
+)
+from .storage import read_artifact, write_artifact
+from .tables import conform_table, read_table, write_table
+
+__all__ = [
+    "ARTIFACTS", "DIMENSIONS", "ENV_VAR", "REQUIRED_KEYWORDS", "Archive", "ArtifactType",
+    "CameraSpec", "ContractError", "DataRef", "FrameError", "FrameHeader", "IdError",
+    "ManifestError", "NightManifest", "RegionSpec", "ScheduleEntry", "SchemaError",
+    "StationSpec", "atomic_write", "conform_table", "default_root", "get_artifact",
+    "read_artifact", "read_manifest", "read_raw_frame", "read_raw_header", "read_table",
+    "register", "write_artifact",
+    "sha256_file", "validate_id", "write_manifest", "write_raw_frame", "write_table",
+]

@@ -1,0 +1,178 @@
+"""The stage framework: what a stage declares, and the I/O interface it is given.
+
+A stage is three small pieces, as LSST's PipelineTask is: its connections (the artifact types it
+reads and writes), its config (typed parameters, the paper's defaults, each with a doc) and the
+algorithm. The algorithm lives in pure functions of the stage's module; :meth:`Stage.run_night`
+is the thin wrapper that reads inputs through a :class:`StageIO`, calls them, and writes outputs.
+The runner (``pipelines.runner``) owns every path, the provenance record and the skip decision.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from schemas import DataRef, NightManifest, get_artifact, validate_id
+from schemas.errors import ContractError
+
+__all__ = ["Connection", "Stage", "StageIO", "STAGES", "register_stage", "param",
+           "StageDeclarationError", "EmptyConfig"]
+
+
+class StageDeclarationError(ContractError):
+    """A stage's declaration is wrong; the message says what to fix."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One input or output of a stage.
+
+    Parameters
+    ----------
+    artifact : str
+        A registered artifact type (see ``schemas.definitions``).
+    doc : str
+        What the stage uses it for.
+    prerequisite : bool
+        Made outside the pipeline (the manifest, element sets, a catalog answer).
+    optional : bool
+        An input that may be absent from the archive.
+    """
+
+    artifact: str
+    doc: str = ""
+    prerequisite: bool = False
+    optional: bool = False
+
+
+def param(default: Any, doc: str, **kw: Any) -> Any:
+    """A config field with its documentation (shown by ``skyrange stages``)."""
+    return dataclasses.field(default=default, metadata={"doc": doc, **kw})
+
+
+@dataclass(frozen=True)
+class EmptyConfig:
+    """A stage without parameters."""
+
+
+class StageIO(ABC):
+    """What a running stage may touch: its declared inputs and outputs, nothing else."""
+
+    night: str
+    log: logging.Logger
+
+    @abstractmethod
+    def refs(self, connection: str, **data_id: str) -> list[DataRef]:
+        """Existing instances of an input connection for this night, sorted."""
+
+    @abstractmethod
+    def read(self, ref: DataRef) -> Any:
+        """Read one input instance (validated against its schema)."""
+
+    @abstractmethod
+    def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
+        """Write one output instance atomically; ``night`` is filled in."""
+
+    @property
+    @abstractmethod
+    def manifest(self) -> NightManifest:
+        """The night manifest (only for stages that declare a ``night_manifest`` input)."""
+
+    def read_one(self, connection: str, **data_id: str) -> Any:
+        """Read the single instance of an input connection (e.g. a per-night table)."""
+        refs = self.refs(connection, **data_id)
+        if len(refs) != 1:
+            raise ContractError(f"stage input {connection!r}: expected one instance for "
+                                f"{data_id or 'the night'}, found {len(refs)}")
+        return self.read(refs[0])
+
+
+class Stage(ABC):
+    """Base class of every stage. Subclasses declare, at class level:
+
+    ``name`` (slug, also the stage's folder in a night), ``version`` (bump it when outputs
+    change for the same inputs), ``inputs`` and ``outputs`` (name -> :class:`Connection`),
+    ``Config`` (a frozen dataclass whose fields use :func:`param`).
+    """
+
+    name: ClassVar[str]
+    version: ClassVar[str]
+    inputs: ClassVar[dict[str, Connection]] = {}
+    outputs: ClassVar[dict[str, Connection]] = {}
+    Config: ClassVar[type] = EmptyConfig
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        if getattr(cls, "__abstractmethods__", None):
+            return
+        where = f"stage class {cls.__qualname__}"
+        for attr in ("name", "version"):
+            if not isinstance(getattr(cls, attr, None), str):
+                raise StageDeclarationError(f"{where}: set the class attribute {attr!r} (a str)")
+        try:
+            validate_id(cls.name, "stage name")
+        except ValueError as exc:
+            raise StageDeclarationError(f"{where}: {exc}") from None
+        if not cls.outputs:
+            raise StageDeclarationError(f"{where}: declare at least one output")
+        for kind in ("inputs", "outputs"):
+            for key, conn in getattr(cls, kind).items():
+                if not isinstance(conn, Connection):
+                    raise StageDeclarationError(
+                        f"{where}: {kind}[{key!r}] must be a Connection(artifact=...)")
+                try:
+                    get_artifact(conn.artifact)
+                except ContractError as exc:
+                    raise StageDeclarationError(f"{where}: {kind}[{key!r}]: {exc}") from None
+        both = set(cls.inputs) & set(cls.outputs)
+        if both:
+            raise StageDeclarationError(f"{where}: connection names used twice: {sorted(both)}")
+        if not (dataclasses.is_dataclass(cls.Config) and cls.Config.__dataclass_params__.frozen):
+            raise StageDeclarationError(f"{where}: Config must be a frozen dataclass")
+
+    def __init__(self, config: Any = None):
+        self.config = config if config is not None else self.Config()
+        if not isinstance(self.config, self.Config):
+            raise StageDeclarationError(
+                f"stage {self.name}: config must be a {self.Config.__name__}, "
+                f"got {type(self.config).__name__}")
+
+    @abstractmethod
+    def run_night(self, io: StageIO) -> None:
+        """Read inputs through ``io``, compute, write every output through ``io``."""
+
+    # -- description ----------------------------------------------------------------------
+    @classmethod
+    def params(cls) -> list[dict[str, Any]]:
+        """Each parameter: name, type, default, doc."""
+        out = []
+        for f in dataclasses.fields(cls.Config):
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            out.append({"name": f.name, "type": getattr(f.type, "__name__", str(f.type)),
+                        "default": default, "doc": f.metadata.get("doc", "")})
+        return out
+
+    @classmethod
+    def config_from(cls, values: dict[str, Any]) -> Any:
+        """Build a Config from a dict (as recorded in provenance), refusing unknown keys."""
+        names = {f.name for f in dataclasses.fields(cls.Config)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise StageDeclarationError(f"stage {cls.name}: unknown parameters {unknown}; "
+                                        f"known: {sorted(names)}")
+        return cls.Config(**values)
+
+
+STAGES: dict[str, type[Stage]] = {}
+
+
+def register_stage(cls: type[Stage]) -> type[Stage]:
+    """Class decorator: make a stage known to the CLI and the night pipeline."""
+    if cls.name in STAGES and STAGES[cls.name] is not cls:
+        raise StageDeclarationError(f"two stages are named {cls.name!r}: "
+                                    f"{STAGES[cls.name].__qualname__} and {cls.__qualname__}")
+    STAGES[cls.name] = cls
+    return cls

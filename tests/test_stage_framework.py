@@ -1,0 +1,168 @@
+"""The stage framework end to end with a toy stage: provenance, skip, force, audit."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pyarrow.parquet as pq
+import pytest
+from toy_stage import ToyConfig, ToyStage
+
+from pipelines.audit import audit_night
+from pipelines.runner import MissingInput, run_stage, stage_order
+from schemas.errors import ContractError
+from stages.base import STAGES, Connection, Stage, StageDeclarationError
+
+NIGHT = "2012-10-22"
+
+
+@pytest.fixture(autouse=True)
+def toy_registered():
+    STAGES["toy"] = ToyStage
+    ToyStage.calls = 0
+    yield
+    STAGES.pop("toy", None)
+
+
+def test_run_writes_outputs_and_provenance(archive):
+    result = run_stage(ToyStage(), archive, NIGHT)
+    assert result.status == "ran"
+    table = pq.read_table(archive.path("toy_lines", night=NIGHT))
+    assert table.column("weight").to_pylist() == [10.0, 12.0, 12.0]
+    record = json.loads(archive.provenance_path(NIGHT, "toy").read_text())
+    assert record["stage"] == "toy" and record["stage_version"] == "1"
+    assert record["params"] == {"factor": 2.0, "label": "toy"}
+    assert [i["path"] for i in record["inputs"]] == [f"{NIGHT}/tle.txt"]
+    assert [o["path"] for o in record["outputs"]] == [f"{NIGHT}/toy/lines.parquet"]
+    assert len(record["outputs"][0]["sha256"]) == 64
+    assert {"git", "packages", "host", "started_utc", "finished_utc"} <= set(record)
+
+
+def test_second_run_with_same_inputs_is_skipped(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    assert run_stage(ToyStage(), archive, NIGHT).status == "skipped"
+    assert ToyStage.calls == 1
+
+
+def test_force_runs_again(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    assert run_stage(ToyStage(), archive, NIGHT, force=True).status == "ran"
+    assert ToyStage.calls == 2
+
+
+def test_changed_input_runs_again(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    archive.path("tle", night=NIGHT).write_text("TOY 2\n")
+    result = run_stage(ToyStage(), archive, NIGHT)
+    assert (result.status, ToyStage.calls) == ("ran", 2)
+
+
+def test_changed_parameter_runs_again(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    assert run_stage(ToyStage(ToyConfig(factor=3.0)), archive, NIGHT).status == "ran"
+
+
+def test_changed_stage_version_runs_again(archive, monkeypatch):
+    run_stage(ToyStage(), archive, NIGHT)
+    monkeypatch.setattr(ToyStage, "version", "2")
+    assert run_stage(ToyStage(), archive, NIGHT).status == "ran"
+
+
+def test_tampered_output_runs_again(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    archive.path("toy_lines", night=NIGHT).unlink()
+    assert run_stage(ToyStage(), archive, NIGHT).status == "ran"
+
+
+def test_rerun_gives_byte_identical_outputs(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    first = archive.path("toy_lines", night=NIGHT).read_bytes()
+    run_stage(ToyStage(), archive, NIGHT, force=True)
+    assert archive.path("toy_lines", night=NIGHT).read_bytes() == first
+
+
+def test_crash_mid_run_leaves_no_record_vouching_for_old_outputs(archive, monkeypatch):
+    run_stage(ToyStage(), archive, NIGHT)
+
+    def crash(self, io):
+        raise RuntimeError("power cut")
+
+    monkeypatch.setattr(ToyStage, "run_night", crash)
+    with pytest.raises(RuntimeError):
+        run_stage(ToyStage(ToyConfig(factor=5.0)), archive, NIGHT)
+    assert not archive.provenance_path(NIGHT, "toy").exists()
+
+
+def test_missing_input_names_what_to_do(archive):
+    archive.path("tle", night=NIGHT).unlink()
+    with pytest.raises(MissingInput, match="input 'tle' .* made outside the pipeline"):
+        run_stage(ToyStage(), archive, NIGHT)
+
+
+def test_audit_reports_identical_for_untouched_outputs(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    (result,) = audit_night(archive, NIGHT)
+    assert result.ok
+    assert [o.verdict for o in result.outputs] == ["identical"]
+
+
+def test_audit_reports_differs_after_one_byte_is_flipped(archive):
+    run_stage(ToyStage(), archive, NIGHT)
+    path = archive.path("toy_lines", night=NIGHT)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    (result,) = audit_night(archive, NIGHT, "toy")
+    assert not result.ok
+    assert result.outputs[0].verdict == "differs"
+    assert result.outputs[0].detail
+
+
+def test_audit_uses_the_recorded_parameters(archive):
+    run_stage(ToyStage(ToyConfig(factor=7.0)), archive, NIGHT)
+    (result,) = audit_night(archive, NIGHT, "toy")
+    assert result.ok
+
+
+def test_audit_of_a_night_without_records_is_an_error(archive):
+    with pytest.raises(ContractError, match="no provenance records"):
+        audit_night(archive, NIGHT)
+
+
+def test_stage_order_puts_producers_first():
+    @dataclasses.dataclass(frozen=True)
+    class NoConfig:
+        pass
+
+    class Consumer(Stage):
+        name = "consumer"
+        version = "1"
+        inputs = {"lines": Connection("toy_lines")}
+        outputs = {"out": Connection("pairs")}
+        Config = NoConfig
+
+        def run_night(self, io):
+            pass
+
+    assert [c.name for c in stage_order([Consumer, ToyStage])] == ["toy", "consumer"]
+
+
+def test_declaring_an_unknown_artifact_fails_early_with_a_hint():
+    with pytest.raises(StageDeclarationError, match="unknown artifact type 'nope'; known: "):
+        class Bad(Stage):
+            name = "bad"
+            version = "1"
+            outputs = {"x": Connection("nope")}
+
+            def run_night(self, io):
+                pass
+
+
+def test_writing_an_undeclared_output_is_refused(archive, monkeypatch):
+    def sneaky(self, io):
+        io.write("pairs", None)
+
+    monkeypatch.setattr(ToyStage, "run_night", sneaky)
+    with pytest.raises(ContractError, match="'pairs' is not one of its declared outputs"):
+        run_stage(ToyStage(), archive, NIGHT)
