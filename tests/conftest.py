@@ -63,3 +63,61 @@ def archive(tmp_path, manifest):
     write_manifest(arch.path("night_manifest", night=manifest.night), manifest)
     arch.path("tle", night=manifest.night).write_text("TOY 1\nline a\nline b\n")
     return arch
+
+
+# --- geometry core fixtures -------------------------------------------------------------------
+
+
+@pytest.fixture
+def paper_feleacu():
+    """Left station of the paper (Sec. 7 text): N 46 42'36.50", E 23 35'36.74", 743 m."""
+    from geometry import Station, dms_to_deg
+
+    return Station("feleacu", dms_to_deg(46, 42, 36.50), dms_to_deg(23, 35, 36.74), 743.0)
+
+
+@pytest.fixture
+def paper_marisel():
+    """Right station of the paper (Sec. 7 text): N 46 40'34.362", E 23 7'8.904", 1130 m."""
+    from geometry import Station, dms_to_deg
+
+    return Station("marisel", dms_to_deg(46, 40, 34.362), dms_to_deg(23, 7, 8.904), 1130.0)
+
+
+@pytest.fixture
+def paper_stereo_rig(paper_feleacu, paper_marisel):
+    """Synthetic stereo rig on the paper's stations, both cameras on a target 20,000 km away.
+
+    Returns a dict: cam_l, cam_r (paper focal lengths, 2352 x 1568 px), o_l, o_r (km),
+    target (km, ITRS; 20,000 km from Feleacu at elevation ~60 deg toward the south-east).
+    """
+    import numpy as np
+
+    from geometry import Camera, rotation_look_at
+
+    o_l = paper_feleacu.itrs_km
+    o_r = paper_marisel.itrs_km
+    east, north, up = paper_feleacu.enu_basis
+    el, az = np.radians(60.0), np.radians(150.0)
+    direction = np.cos(el) * (np.sin(az) * east + np.cos(az) * north) + np.sin(el) * up
+    target = o_l + 20000.0 * direction
+    # the right camera looks ~200 px beside the target and is rolled, so nothing is symmetric
+    off = target + 50.0 * east
+    cam_l = Camera(rotation_look_at(target - o_l, [0, 0, 1.0]), 79772.22, 2352, 1568)
+    cam_r = Camera(rotation_look_at(off - o_r, [0, 0, 1.0], np.radians(7.0)), 79839.60,
+                   2352, 1568)
+    return {"cam_l": cam_l, "cam_r": cam_r, "o_l": o_l, "o_r": o_r, "target": target}
+
+
+@pytest.fixture(scope="session")
+def small_night(tmp_path_factory):
+    """A simulated ``small`` night (seed 1), shared by the tests that only read it.
+
+    Returns (archive, night). Do not modify it; copy it first.
+    """
+    from pipelines.simulate import get_scenario, simulate_night
+    from schemas import Archive
+
+    archive = Archive(tmp_path_factory.mktemp("small-night") / "archive")
+    result = simulate_night(archive, get_scenario("small"), seed=1, workers=2)
+    return archive, result.night

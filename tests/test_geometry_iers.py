@@ -1,0 +1,24 @@
+"""Importing geometry configures astropy for offline use (bundled IERS tables only)."""
+
+from __future__ import annotations
+
+import warnings
+
+from astropy.time import Time
+from astropy.utils import iers
+
+import geometry
+
+
+def test_import_configures_astropy_offline():
+    geometry.configure_offline()
+    assert iers.conf.auto_download is False
+    assert iers.conf.auto_max_age is None
+    assert iers.conf.iers_degraded_accuracy == "warn"
+
+
+def test_paper_night_has_earth_orientation_without_download():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no degraded-accuracy warning for 2012
+        dut1 = Time("2012-10-22T22:30:00", scale="utc").delta_ut1_utc
+    assert abs(dut1) < 0.9
