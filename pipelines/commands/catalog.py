@@ -1,0 +1,213 @@
+"""CLI commands of the catalog stage: focal calibration, catalog import and query.
+
+    skyrange calibrate focal STARS.csv [--side S] [--json] [--plot PATH]
+    skyrange catalog import tycho2 CATALOG.DAT OUT.parquet
+    skyrange catalog import csv STARS.csv OUT.parquet [--ra-col ...]
+    skyrange catalog query CATALOG.parquet --ra --dec --width --height [--mag-min --mag-max]
+
+Each command's ``func`` takes the parsed ``args`` and returns the exit status: 0 on success,
+2 on bad input (the message, naming the file, goes to stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+from pathlib import Path
+
+from stages.catalog import (
+    CatalogError,
+    LocalCatalog,
+    estimate_focal,
+    import_csv,
+    import_tycho2,
+    plot_focal_pairs,
+    read_star_table,
+)
+
+__all__ = ["register", "cmd_focal", "cmd_import_tycho2", "cmd_import_csv", "cmd_query"]
+
+_PLOT_HELP = ("write the pair values and their median as a PNG (like the paper's Fig. 3). "
+              "If PATH is an existing directory (or ends with '/'), one PNG per side is "
+              "written in it as focal_<side>.png; otherwise PATH is the PNG file itself, which "
+              "needs exactly one side (use --side). Without --plot nothing is plotted.")
+
+
+def _reports_errors(func):
+    """Turn bad input (CatalogError, ValueError) into a message and exit status 2."""
+
+    @functools.wraps(func)
+    def wrapper(args: argparse.Namespace) -> int:
+        try:
+            return func(args)
+        except (CatalogError, ValueError) as exc:
+            print(f"skyrange: error: {exc}", file=sys.stderr)
+            return 2
+
+    return wrapper
+
+
+def _group(subparsers, name: str, help_text: str):
+    """The sub-subparsers of command ``name``, created or shared with other command modules."""
+    parser = subparsers.choices.get(name)
+    if parser is None:
+        parser = subparsers.add_parser(name, help=help_text, description=help_text)
+        return parser.add_subparsers(dest=f"{name}_command", metavar="COMMAND", required=True)
+    for action in parser._actions:  # argparse offers no public accessor for this
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    raise RuntimeError(f"command {name!r} exists and has no subcommands to add to")
+
+
+# --------------------------------------------------------------------------------------------
+# calibrate focal
+# --------------------------------------------------------------------------------------------
+
+def _plot_paths(plot: str, sides: list[str]) -> dict[str, Path]:
+    target = Path(plot)
+    if target.is_dir() or plot.endswith(("/", "\\")):
+        return {s: target / f"focal_{s}.png" for s in sides}
+    if len(sides) != 1:
+        raise ValueError(f"--plot {plot}: the table has {len(sides)} sides "
+                         f"({', '.join(sides)}); give a directory or choose one with --side")
+    return {sides[0]: target}
+
+
+@_reports_errors
+def cmd_focal(args: argparse.Namespace) -> int:
+    """Focal length per side from a star table (paper Sec. 3.2, eq. 1-3)."""
+    stars = read_star_table(args.stars, side=args.side)
+    results = {side: estimate_focal(s.ra_rad, s.dec_rad, s.x, s.y) for side, s in stars.items()}
+    plots = _plot_paths(args.plot, list(results)) if args.plot else {}
+    for side, path in plots.items():
+        plot_focal_pairs(results[side].values, results[side].median_px, path,
+                         title=f"Focal distances from all star pairs ({side})")
+    if args.json:
+        print(json.dumps({side: r.summary() for side, r in results.items()}))
+        return 0
+    for side, r in results.items():
+        print(f"{side}: f = {r.median_px:,.2f} px (median of {r.pairs} star pairs)")
+        print(f"  mean {r.mean_px:,.2f} px, std {r.std_px:.2f} px, "
+              f"3-sigma clipped mean {r.robust_px:,.2f} px")
+        if side in plots:
+            print(f"  plot: {plots[side]}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# catalog import / query
+# --------------------------------------------------------------------------------------------
+
+@_reports_errors
+def cmd_import_tycho2(args: argparse.Namespace) -> int:
+    """Tycho-2 catalog.dat -> local catalog."""
+    n = import_tycho2(args.src, args.out, band_deg=args.band_deg)
+    print(f"{args.out}: {n} stars from {args.src}")
+    return 0
+
+
+@_reports_errors
+def cmd_import_csv(args: argparse.Namespace) -> int:
+    """CSV star list -> local catalog."""
+    n = import_csv(args.src, args.out, ra_col=args.ra_col, dec_col=args.dec_col,
+                   mag_col=args.mag_col, id_col=args.id_col, epoch_jyear=args.epoch,
+                   catalog=args.catalog_name, pm_ra_col=args.pm_ra_col,
+                   pm_dec_col=args.pm_dec_col, band_deg=args.band_deg)
+    print(f"{args.out}: {n} stars from {args.src}")
+    return 0
+
+
+def _printable(df):
+    """float32 columns as the float64 of their shortest repr (9.989798, not 9.989797592...)."""
+    out = df.copy()
+    for col in out.columns:
+        if out[col].dtype == "float32":
+            out[col] = out[col].to_numpy().astype(str).astype("float64")
+    return out
+
+
+@_reports_errors
+def cmd_query(args: argparse.Namespace) -> int:
+    """Stars of a box from a local catalog: CSV (or one JSON object) on stdout."""
+    with LocalCatalog(args.catalog) as cat:
+        df = cat.query_box(args.ra, args.dec, args.width, args.height, mag_min=args.mag_min,
+                           mag_max=args.mag_max, epoch_jyear=args.epoch)
+    read, total = len(df.attrs["row_groups"]), df.attrs["row_groups_total"]
+    if args.json:
+        stars = json.loads(_printable(df).to_json(orient="records", double_precision=15))
+        print(json.dumps({"catalog": str(args.catalog), "count": len(df),
+                          "row_groups_read": read, "row_groups_total": total,
+                          "stars": stars}))
+        return 0
+    _printable(df).to_csv(sys.stdout, index=False)
+    print(f"{len(df)} stars (read {read} of {total} row groups)", file=sys.stderr)
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+# registration
+# --------------------------------------------------------------------------------------------
+
+def register(subparsers) -> None:
+    """Add ``calibrate focal`` and ``catalog {import,query}`` to a CLI's subparsers."""
+    calibrate = _group(subparsers, "calibrate", "offline calibration of the cameras")
+    p = calibrate.add_parser(
+        "focal", help="focal length in pixels from reference star pairs (paper Sec. 3.2)",
+        description="Focal length per camera side from a star table: the median over all star "
+                    "pairs of l / tan(theta) (paper eq. 1-3), with mean, std (ddof=0) and a "
+                    "3-sigma clipped mean. The table is the paper's Table 1 layout (ra_h, ra_m, "
+                    "ra_s, dec_d, dec_m, dec_s, <side>_x, <side>_y) or ra_deg, dec_deg, x, y.")
+    p.add_argument("stars", metavar="STARS.csv", help="star table")
+    p.add_argument("--side", help="only this side (Table 1 layout), or the name of the single "
+                                  "side of a plain table (default: 'default')")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object keyed by side: median_px, mean_px, std_px, "
+                        "robust_px, pairs")
+    p.add_argument("--plot", metavar="PATH", help=_PLOT_HELP)
+    p.set_defaults(func=cmd_focal)
+
+    catalog = _group(subparsers, "catalog", "local star catalog: import, query (Sec. 4.2)")
+    imp = catalog.add_parser("import", help="build a local catalog file (Parquet)")
+    fmt = imp.add_subparsers(dest="import_format", metavar="FORMAT", required=True)
+
+    p = fmt.add_parser("tycho2", help="from Tycho-2 catalog.dat (or tyc2.dat, .gz accepted)")
+    p.add_argument("src", metavar="SRC", help="Tycho-2 main catalogue file")
+    p.add_argument("out", metavar="OUT", help="Parquet file to write")
+    p.add_argument("--band-deg", type=float, default=1.0, help="declination band (deg)")
+    p.set_defaults(func=cmd_import_tycho2)
+
+    p = fmt.add_parser("csv", help="from a CSV of RA, Dec (deg, ICRS) and magnitude")
+    p.add_argument("src", metavar="SRC", help="CSV file with a header line")
+    p.add_argument("out", metavar="OUT", help="Parquet file to write")
+    p.add_argument("--ra-col", default="ra_deg", help="RA column, deg (default: ra_deg)")
+    p.add_argument("--dec-col", default="dec_deg", help="Dec column, deg (default: dec_deg)")
+    p.add_argument("--mag-col", default="mag", help="magnitude column (default: mag)")
+    p.add_argument("--id-col", help="integer star id column (default: the row number)")
+    p.add_argument("--pm-ra-col", help="proper motion in RA*cos(Dec) column, mas/yr")
+    p.add_argument("--pm-dec-col", help="proper motion in Dec column, mas/yr")
+    p.add_argument("--epoch", type=float, default=2000.0,
+                   help="epoch of the positions, Julian year (default: 2000.0)")
+    p.add_argument("--catalog-name", default="csv",
+                   help="value of the 'catalog' column (default: csv)")
+    p.add_argument("--band-deg", type=float, default=1.0, help="declination band (deg)")
+    p.set_defaults(func=cmd_import_csv)
+
+    p = catalog.add_parser(
+        "query", help="stars in a box of a local catalog",
+        description="Stars with |dec - DEC| <= HEIGHT/2 and |ra - RA| cos(dec) <= WIDTH/2, "
+                    "sorted by star_id; CSV on stdout (summary on stderr) or one JSON object.")
+    p.add_argument("catalog", metavar="CATALOG", help="local catalog Parquet file")
+    p.add_argument("--ra", type=float, required=True, help="box centre RA (deg)")
+    p.add_argument("--dec", type=float, required=True, help="box centre Dec (deg)")
+    p.add_argument("--width", type=float, required=True, help="box width on the sky (deg)")
+    p.add_argument("--height", type=float, required=True, help="box height (deg)")
+    p.add_argument("--mag-min", type=float, help="brightest magnitude kept (paper: 9)")
+    p.add_argument("--mag-max", type=float, help="faintest magnitude kept (paper: 12)")
+    p.add_argument("--epoch", type=float,
+                   help="move stars by proper motion to this Julian year (e.g. 2012.809)")
+    p.add_argument("--json", action="store_true",
+                   help="one JSON object: catalog, count, row_groups_read, row_groups_total, "
+                        "stars (list of rows)")
+    p.set_defaults(func=cmd_query)
