@@ -9,7 +9,7 @@ from .archive import ENV_VAR, Archive, DataRef, default_root
 from .artifacts import ARTIFACTS, DIMENSIONS, ArtifactType, get_artifact, register
 from .errors import ContractError, FrameError, IdError, ManifestError, SchemaError
 from .frames import REQUIRED_KEYWORDS, FrameHeader, read_raw_frame, read_raw_header, write_raw_frame
-from .ids import validate_id
+from .ids import make_pair_id, validate_id
 from .manifest import (
     CameraSpec,
     NightManifest,
@@ -29,5 +29,6 @@ __all__ = [
     "StationSpec", "atomic_write", "conform_table", "default_root", "get_artifact",
     "read_artifact", "read_manifest", "read_raw_frame", "read_raw_header", "read_table",
     "register", "write_artifact",
-    "sha256_file", "validate_id", "write_manifest", "write_raw_frame", "write_table",
+    "make_pair_id", "sha256_file", "validate_id", "write_manifest", "write_raw_frame",
+    "write_table",
 ]

@@ -6,7 +6,7 @@ import re
 
 from .errors import IdError
 
-__all__ = ["validate_id", "ID_PATTERN"]
+__all__ = ["validate_id", "make_pair_id", "ID_PATTERN"]
 
 #: A slug: starts with a letter or digit; letters, digits, '.', '_', '-' after that.
 ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
@@ -30,3 +30,12 @@ def validate_id(value: object, kind: str = "id") -> str:
             "starting with a letter or digit (at most 128 characters)"
         )
     return value
+
+
+def make_pair_id(left_frame: str, right_frame: str) -> str:
+    """The id of the stereo pair of two frames: ``<left_frame>__<right_frame>``.
+
+    Derived from the frames alone, so the pairing stage and the simulator's truth agree.
+    """
+    return validate_id(f"{validate_id(left_frame, 'frame')}__{validate_id(right_frame, 'frame')}",
+                       "pair")

@@ -50,7 +50,9 @@ def conform_table(artifact: ArtifactType | str, data: pd.DataFrame | pa.Table,
     for fld in schema:
         try:
             if isinstance(data, pd.DataFrame):
-                arr = pa.array(data[fld.name], type=fld.type, from_pandas=True)
+                # NaN stays NaN in float columns (a value: "not measured"); None/NaT is null.
+                arr = pa.array(data[fld.name], type=fld.type,
+                               from_pandas=not pa.types.is_floating(fld.type))
             else:
                 arr = data.column(fld.name).cast(fld.type, safe=True)
         except (pa.ArrowInvalid, pa.ArrowTypeError, pa.ArrowNotImplementedError,
