@@ -22,6 +22,7 @@ from schemas import (
     NightManifest,
     get_artifact,
     read_artifact,
+    read_raw_header,
     sha256_file,
     write_artifact,
 )
@@ -138,6 +139,14 @@ class ArchiveIO(StageIO):
             raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
                                 "not declare as an input")
         return read_artifact(ref.artifact, ref.path)
+
+    def read_header(self, ref: DataRef) -> Any:
+        if get_artifact(ref.artifact).storage != "fits":
+            raise ContractError(f"{ref.artifact} is not a FITS artifact: it has no header")
+        if ref.artifact not in {c.artifact for c in self.stage.inputs.values()}:
+            raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
+                                "not declare as an input")
+        return read_raw_header(ref.path)
 
     def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
         conn = self._conn("outputs", connection)

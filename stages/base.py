@@ -73,6 +73,10 @@ class StageIO(ABC):
         """Read one input instance (validated against its schema)."""
 
     @abstractmethod
+    def read_header(self, ref: DataRef) -> Any:
+        """Read only the validated header of a raw frame (no pixels decompressed)."""
+
+    @abstractmethod
     def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
         """Write one output instance atomically; ``night`` is filled in."""
 
