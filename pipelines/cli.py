@@ -12,6 +12,7 @@ import json
 import logging
 import pkgutil
 import sys
+import time
 from typing import Any
 
 import stages as _stages  # noqa: F401  (registers the product's stages)
@@ -21,7 +22,7 @@ from stages.base import STAGES
 
 from . import commands
 from .audit import audit_night
-from .runner import run_stage, stage_order
+from .runner import stage_order
 
 __all__ = ["main", "build_parser", "archive_from"]
 
@@ -88,12 +89,35 @@ def cmd_nights(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_report(report) -> None:
+    if report.error:
+        print(f"{report.night}: FAILED after {report.seconds:.1f} s: {report.error}")
+    for r in report.results:
+        extra = f" ({r.reason})" if r.reason else ""
+        print(f"{report.night} {r.stage}: {r.status}{extra}, {len(r.outputs)} outputs, "
+              f"{r.seconds:.2f} s")
+    summary = report.summary
+    if summary.get("status"):
+        for name, counts in summary["status"].items():
+            print(f"{report.night}   {name}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    if summary.get("tables", {}).get("detections") is not None:
+        print(f"{report.night}   detections: {summary['tables']['detections']}")
+    for name, reasons in summary.get("failures", {}).items():
+        for reason, n in reasons.items():
+            print(f"{report.night}   {name} {n} x {reason}")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    from .executors import make_executor
+    from .night import Progress, run_nights
+
     archive = archive_from(args)
+    configs = {}
     if args.stage:
         if args.stage not in STAGES:
             raise ContractError(f"unknown stage {args.stage!r}; known: {', '.join(sorted(STAGES))}")
         chosen = [STAGES[args.stage]]
+        configs[args.stage] = _parse_set(chosen[0], args.set or [])
     else:
         if args.set:
             raise ContractError("--set needs --stage (parameters belong to one stage)")
@@ -101,14 +125,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not chosen:
         print("no stages registered: nothing to run")
         return 0
-    for night in args.nights:
-        for cls in chosen:
-            config = _parse_set(cls, args.set or [])
-            result = run_stage(cls(config), archive, night, force=args.force)
-            extra = f" ({result.reason})" if result.reason else ""
-            print(f"{night} {result.stage}: {result.status}{extra}, "
-                  f"{len(result.outputs)} outputs, {result.seconds:.2f} s")
-    return 0
+    t0 = time.time()
+    with make_executor(args.workers, args.scheduler) as executor:
+        reports = run_nights(archive, args.nights, stages=chosen, configs=configs,
+                             force=args.force, executor=executor, progress=Progress())
+    for report in reports:
+        _print_report(report)
+    failed = [r.night for r in reports if r.error]
+    print(f"{len(reports)} night(s) in {time.time() - t0:.1f} s"
+          + (f"; failed: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
@@ -151,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="run even if the outputs are current")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a parameter of --stage (repeatable)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="dask LocalCluster workers (default: one per core; 1 = no dask)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run on an existing dask.distributed scheduler instead")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("audit", help="re-run stages from their provenance records and compare "

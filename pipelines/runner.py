@@ -10,26 +10,34 @@ of the previous run that this run did not write are removed, and the new record 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import logging
+import pickle
+import shutil
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from pathlib import PurePosixPath
 from typing import Any
 
 from schemas import (
     Archive,
     DataRef,
     NightManifest,
+    atomic_write,
     get_artifact,
     read_artifact,
     read_raw_header,
     sha256_file,
+    validate_id,
     write_artifact,
 )
 from schemas.errors import ContractError
 from stages.base import STAGES, Stage, StageIO
 
 from . import provenance as prov
+from .executors import SerialExecutor
 
 __all__ = ["RunResult", "run_stage", "stage_order", "input_records", "ArchiveIO", "MissingInput"]
 
@@ -187,11 +195,13 @@ def _is_current(record: dict | None, stage: Stage, params: dict, inputs: list[di
 
 
 def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False,
-              out: Archive | None = None, record: bool = True) -> RunResult:
+              out: Archive | None = None, record: bool = True, executor=None,
+              progress: Callable[[str, str, int, int], None] | None = None) -> RunResult:
     """Run ``stage`` on ``night`` unless its outputs are current (or ``force``).
 
     ``out`` redirects the outputs (and the record) to another archive root: ``audit`` uses it to
-    re-run into a temporary folder.
+    re-run into a temporary folder. A partitioned stage's units run on ``executor`` (serial by
+    default) and ``progress(night, stage, done, total)`` is called as they finish.
     """
     archive.night_dir(night)
     target = out or archive
@@ -205,9 +215,14 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
             log.info("%s %s: skipped (%s)", night, stage.name, why)
             return RunResult(stage.name, night, "skipped", reason=why)
     rec_path.unlink(missing_ok=True)
+    _sweep_temporaries(stage, target, night)
     started = time.time()
     io = ArchiveIO(stage, archive, night, out=target)
-    stage.run_night(io)
+    units = stage.units(io)
+    if units is None:
+        stage.run_night(io)
+    else:
+        _run_units(stage, io, units, params, inputs, executor or SerialExecutor(), progress)
     written = sorted(set(io.written))
     if previous is not None and out is None:
         keep = {target.relative(r.path) for r in written}
@@ -227,6 +242,76 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
     log.info("%s %s: ran in %.2f s, %d outputs", night, stage.name, finished - started,
              len(written))
     return RunResult(stage.name, night, "ran", written, finished - started)
+
+
+def _sweep_temporaries(stage: Stage, target: Archive, night: str) -> None:
+    """Remove temporary files a killed run of this stage left behind (never real outputs)."""
+    patterns = {f"{night}/{stage.name}/**/.*.tmp"}
+    for conn in stage.outputs.values():
+        template = get_artifact(conn.artifact).template.format_map(_Glob(night=night))
+        patterns.add(str(PurePosixPath(template).parent / ".*.tmp"))
+    for pattern in sorted(patterns):
+        for tmp in target.root.glob(pattern):
+            tmp.unlink(missing_ok=True)
+
+
+class _Glob(dict):
+    def __missing__(self, key: str) -> str:
+        return "*"
+
+
+class _ReadOnlyIO(ArchiveIO):
+    """What a unit sees: the stage's inputs; writing is the merge's job."""
+
+    def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
+        raise ContractError(f"stage {self.stage.name}: run_unit must return its results, "
+                            "not write them (merge writes the outputs)")
+
+
+def _run_unit(stage: Stage, root: str, night: str, unit: str) -> tuple[str, Any]:
+    """One unit, possibly in a worker process: read-only access to the archive."""
+    io = _ReadOnlyIO(stage, Archive(root), night)
+    return unit, stage.run_unit(io, unit)
+
+
+def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: list,
+               executor, progress) -> None:
+    """Run the units not yet done, keeping each result as a scratch part until the merge.
+
+    Parts live under ``<night>/<stage>/_parts/<digest>/``, keyed by the stage version,
+    parameters and input hashes, so a run killed at any point resumes from its finished
+    units and never reuses a part made from other inputs. They go once the merge is written.
+    """
+    units = [validate_id(u, "unit") for u in units]
+    if len(set(units)) != len(units):
+        raise ContractError(f"stage {stage.name}: units are not unique")
+    key = json.dumps({"stage": stage.name, "version": stage.version, "params": params,
+                      "inputs": inputs}, sort_keys=True, default=str).encode()
+    parts_root = io.out.stage_dir(io.night, stage.name) / "_parts"
+    parts = parts_root / hashlib.sha256(key).hexdigest()[:20]
+    done: dict[str, Any] = {}
+    for unit in units:
+        path = parts / f"{unit}.pkl"
+        if path.is_file():
+            try:
+                done[unit] = pickle.loads(path.read_bytes())
+            except (pickle.UnpicklingError, EOFError, AttributeError, ValueError):
+                path.unlink()
+    todo = [u for u in units if u not in done]
+    if done:
+        log.info("%s %s: resuming, %d of %d units already done", io.night, stage.name,
+                 len(done), len(units))
+    if progress:
+        progress(io.night, stage.name, len(done), len(units))
+    calls = [(stage, str(io.archive.root), io.night, u) for u in todo]
+    for unit, result in executor.map_unordered(_run_unit, calls):
+        with atomic_write(parts / f"{unit}.pkl") as fh:
+            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        done[unit] = result
+        if progress:
+            progress(io.night, stage.name, len(done), len(units))
+    stage.merge(io, [(u, done[u]) for u in units])
+    shutil.rmtree(parts_root, ignore_errors=True)
 
 
 def _iso(t: float) -> str:

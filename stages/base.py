@@ -94,7 +94,7 @@ class StageIO(ABC):
         return self.read(refs[0])
 
 
-class Stage(ABC):
+class Stage:
     """Base class of every stage. Subclasses declare, at class level:
 
     ``name`` (slug, also the stage's folder in a night), ``version`` (bump it when outputs
@@ -110,7 +110,7 @@ class Stage(ABC):
 
     def __init_subclass__(cls, **kw: Any) -> None:
         super().__init_subclass__(**kw)
-        if getattr(cls, "__abstractmethods__", None):
+        if cls.__dict__.get("abstract", False):
             return
         where = f"stage class {cls.__qualname__}"
         for attr in ("name", "version"):
@@ -136,6 +136,9 @@ class Stage(ABC):
             raise StageDeclarationError(f"{where}: connection names used twice: {sorted(both)}")
         if not (dataclasses.is_dataclass(cls.Config) and cls.Config.__dataclass_params__.frozen):
             raise StageDeclarationError(f"{where}: Config must be a frozen dataclass")
+        if cls.run_night is Stage.run_night and cls.run_unit is Stage.run_unit:
+            raise StageDeclarationError(f"{where}: override run_night, or units, run_unit and "
+                                        "merge")
 
     def __init__(self, config: Any = None):
         self.config = config if config is not None else self.Config()
@@ -144,9 +147,49 @@ class Stage(ABC):
                 f"stage {self.name}: config must be a {self.Config.__name__}, "
                 f"got {type(self.config).__name__}")
 
-    @abstractmethod
     def run_night(self, io: StageIO) -> None:
-        """Read inputs through ``io``, compute, write every output through ``io``."""
+        """Read inputs through ``io``, compute, write every output through ``io``.
+
+        Either override this, or split the night into independent units: :meth:`units`,
+        :meth:`run_unit` and :meth:`merge`. This default runs the units one after the other;
+        the runner runs them in parallel (dask) and resumes a killed run from finished units.
+        """
+        units = self.units(io)
+        if units is None:
+            raise StageDeclarationError(f"stage {self.name}: override run_night, or units, "
+                                        "run_unit and merge")
+        self.merge(io, [(unit, self.run_unit(io, unit)) for unit in units])
+
+    # -- partitioned stages -----------------------------------------------------------------
+    def units(self, io: StageIO) -> list[str] | None:
+        """Independent pieces of the night's work (pairs, runs of frames), or None.
+
+        Each unit is computed by :meth:`run_unit` from the stage's inputs alone, possibly in
+        another process; its result must depend only on the inputs, the config and the unit.
+        """
+        return None
+
+    def run_unit(self, io: StageIO, unit: str) -> dict[str, Any]:
+        """Compute one unit: read through ``io`` (never write) and return picklable results,
+        by default a DataFrame per output connection."""
+        raise NotImplementedError
+
+    def merge(self, io: StageIO, results: list[tuple[str, dict[str, Any]]]) -> None:
+        """Write the outputs from every unit's results (given sorted by unit).
+
+        The default concatenates, per output connection, the units' DataFrames and writes
+        one per-night table; the writer sorts it, so the bytes do not depend on how the units
+        were scheduled.
+        """
+        import pandas as pd
+
+        for key in self.outputs:
+            frames = [r[key] for _, r in results if key in r and len(r[key])]
+            if frames:
+                io.write(key, pd.concat(frames, ignore_index=True))
+            else:
+                columns = get_artifact(self.outputs[key].artifact).schema.names
+                io.write(key, pd.DataFrame(columns=columns))
 
     # -- description ----------------------------------------------------------------------
     @classmethod

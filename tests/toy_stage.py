@@ -41,3 +41,36 @@ class ToyStage(Stage):
         io.write("lines", pd.DataFrame({
             "line_no": range(len(lines)), "text": lines,
             "weight": [len(x) * self.config.factor for x in lines]}))
+
+
+@dataclass(frozen=True)
+class PartConfig:
+    factor: float = param(2.0, "multiplies each line length")
+    fail_on: str = param("", "a unit that raises (to test resuming)")
+    sleep_s: float = param(0.0, "time each unit takes (to test killing)")
+
+
+class PartitionedToyStage(Stage):
+    """The toy stage split into one unit per line of the TLE file."""
+
+    name = "toy-parts"
+    version = "1"
+    inputs = {"tle": Connection("tle", "the element sets, as text", prerequisite=True)}
+    outputs = {"lines": Connection("toy_lines", "one row per line")}
+    Config = PartConfig
+    calls: list[str] = []
+
+    def units(self, io):
+        return [f"line-{i:03d}" for i in range(len(io.read_one("tle").splitlines()))]
+
+    def run_unit(self, io, unit):
+        import time
+
+        type(self).calls.append(unit)
+        if unit == self.config.fail_on:
+            raise RuntimeError(f"unit {unit} fails")
+        time.sleep(self.config.sleep_s)
+        i = int(unit.split("-")[1])
+        line = io.read_one("tle").splitlines()[i]
+        return {"lines": pd.DataFrame({"line_no": [i], "text": [line],
+                                       "weight": [len(line) * self.config.factor]})}

@@ -1,0 +1,114 @@
+"""Where a partitioned stage's units run: in this process, or on a dask.distributed cluster.
+
+dask appears only here (DESIGN.md: dask only in pipelines/). The same code runs on a
+LocalCluster sized to the machine (the default) or on an existing scheduler given by address.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+__all__ = ["SerialExecutor", "DaskExecutor", "LocalClusterExecutor", "make_executor"]
+
+log = logging.getLogger("skyrange.executor")
+
+
+class SerialExecutor:
+    """Runs each call in this process, in order."""
+
+    workers = 1
+
+    def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+        for args in calls:
+            yield fn(*args)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class DaskExecutor:
+    """Runs calls on a dask.distributed cluster; results arrive as they complete."""
+
+    def __init__(self, client, owns_cluster: bool = False):
+        self.client = client
+        self._owns = owns_cluster
+        self.workers = max(len(client.scheduler_info().get("workers", {})), 1)
+
+    def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+        from distributed import as_completed
+
+        futures = [self.client.submit(fn, *args, pure=False) for args in calls]
+        for future in as_completed(futures):
+            yield future.result()
+
+    def close(self) -> None:
+        if self._owns:
+            cluster = getattr(self.client, "cluster", None)
+            self.client.close()
+            if cluster is not None:
+                cluster.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None,
+                  memory_limit: str = "auto"):
+    """An executor: ``scheduler`` (tcp://HOST:PORT) > ``workers`` (1 = serial) > machine size.
+
+    A LocalCluster gets one single-threaded worker process per core (the image maths holds
+    the GIL in places, and per-process memory stays bounded).
+    """
+    if scheduler:
+        from distributed import Client
+
+        log.info("connecting to dask scheduler %s", scheduler)
+        return DaskExecutor(Client(scheduler, timeout="20s"))
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if n <= 1:
+        return SerialExecutor()
+    return LocalClusterExecutor(n, memory_limit)
+
+
+class LocalClusterExecutor(DaskExecutor):
+    """A LocalCluster started on first use, so runs with nothing to split start no cluster."""
+
+    def __init__(self, n_workers: int, memory_limit: str = "auto"):
+        self.workers = n_workers
+        self._memory_limit = memory_limit
+        self._lock = threading.Lock()
+        self.client = None
+        self._owns = True
+
+    def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+        calls = list(calls)
+        if not calls:
+            return iter(())
+        with self._lock:
+            if self.client is None:
+                from distributed import Client, LocalCluster
+
+                log.info("starting a LocalCluster of %d workers", self.workers)
+                cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       memory_limit=self._memory_limit,
+                                       silence_logs=logging.WARNING)
+                self.client = Client(cluster)
+        return super().map_unordered(fn, calls)
+
+    def close(self) -> None:
+        if self.client is not None:
+            super().close()
