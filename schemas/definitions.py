@@ -113,3 +113,85 @@ TRUTH_OBJECTS = register(ArtifactType(
         ("visible_left", b), ("visible_right", b), ("brightness_dnu", f64),
     ),
     sort_by=("pair_id", "object_id")))
+
+
+# --- catalog stage (issue 3) ---
+
+CATALOG_ANSWER = register(ArtifactType(
+    "catalog_answer", "parquet", ("night", "region"), "{night}/catalog_cache/{region}.parquet",
+    "cached answers of an online star catalog for a region (Sec. 4.2), one block of rows per "
+    "query hash, at the catalog's epoch; made by `skyrange catalog fetch`, read offline",
+    schema=_schema(
+        ("query_hash", s), ("provider", s), ("query", s), ("retrieved_utc", UTC_TS),
+        ("n_stars", i64),
+        # null star columns: the one row recording an answer without stars
+        ("star_id", i64, True), ("ra_deg", f64, True), ("dec_deg", f64, True),
+        ("mag", f32, True), ("pm_ra_cosdec_mas_yr", f32, True), ("pm_dec_mas_yr", f32, True),
+        ("epoch_jyear", f64, True), ("catalog", s, True),
+    ),
+    sort_by=("query_hash", "star_id")))
+
+CATALOG_REGIONS = register(ArtifactType(
+    "catalog_regions", "parquet", ("night",), "{night}/catalog/_regions.parquet",
+    "per sky region of the night: the catalog query made, how many reference stars it gave, "
+    "status ('ok', 'too_few_stars', 'no_cached_answer', 'provider_error') and the reason",
+    schema=_schema(
+        ("region", s), ("source", s), ("ra_deg", f64), ("dec_deg", f64),
+        ("width_deg", f64), ("height_deg", f64), ("box_width_deg", f64),
+        ("box_height_deg", f64), ("epoch_jyear", f64), ("mag_min", f64), ("mag_max", f64),
+        ("provider", s), ("catalog_file", s, True), ("catalog_sha256", s, True),
+        ("query_hash", s), ("n_queried", i64), ("n_crowded", i64), ("n_stars", i64),
+        ("status", s), ("reason", s, True),
+    ),
+    sort_by=("region",)))
+
+__all__ += ["CATALOG_ANSWER", "CATALOG_REGIONS"]
+
+# --- star matching and rotation calibration (issue 4) ---
+# One row per frame in `calibrations` (every frame of the night, whatever its status) and one row
+# per frame and reference star predicted in the image in `star_matches`. The TAN WCS of a
+# calibrated frame is stored as columns (CTYPE RA---TAN / DEC--TAN, RADESYS ICRS, CUNIT deg):
+# CRPIX is 1-based (FITS), CRVAL and CD in degrees; `stages.starmatch.wcs.wcs_from_row` turns a
+# row into an astropy WCS or a FITS header. A mirror-reversed camera has det R = -1: its
+# quaternion is that of the proper rotation diag(-1, 1, 1) @ R.
+
+CALIBRATIONS = register(ArtifactType(
+    "calibrations", "parquet", ("night",), "{night}/calibrate/calibrations.parquet",
+    "per frame: star-match status and mode, (dx, dy, alpha), R (matrix and quaternion), f, "
+    "principal point, stars used, rms residual, TAN WCS",
+    schema=_schema(
+        ("frame_id", s), ("station", s), ("region", s, True), ("t_mid", UTC_TS, True),
+        ("status", s), ("reason", s, True), ("mode", s, True), ("run_id", s, True),
+        ("dx_px", f64), ("dy_px", f64), ("alpha_deg", f64), ("mirrored", b, True),
+        ("score", f64), ("stars_predicted", i32), ("stars_matched", i32), ("stars_used", i32),
+        ("rms_px", f64), *_R, ("qx", f64), ("qy", f64), ("qz", f64), ("qw", f64),
+        ("focal_px", f64), ("xc_px", f64), ("yc_px", f64),
+        ("wcs_crpix1", f64), ("wcs_crpix2", f64), ("wcs_crval1_deg", f64),
+        ("wcs_crval2_deg", f64), ("wcs_cd11_deg", f64), ("wcs_cd12_deg", f64),
+        ("wcs_cd21_deg", f64), ("wcs_cd22_deg", f64),
+    ),
+    sort_by=("station", "frame_id")))
+
+STAR_MATCHES = register(ArtifactType(
+    "star_matches", "parquet", ("night",), "{night}/calibrate/star_matches.parquet",
+    "per frame and reference star in view: predicted and refined pixel, peak, flag, used in R",
+    schema=_schema(
+        ("frame_id", s), ("station", s), ("star_id", i64), ("mag", f32),
+        ("x_pred_px", f64), ("y_pred_px", f64), ("x_px", f64), ("y_px", f64),
+        ("x_fit_px", f64), ("y_fit_px", f64), ("resid_px", f64), ("peak_dnu", f64),
+        ("background_dnu", f64), ("flag", s), ("used", b),
+    ),
+    sort_by=("station", "frame_id", "star_id")))
+
+__all__ += ["CALIBRATIONS", "STAR_MATCHES"]
+
+# --- ingest (issue 6) ---
+
+INGEST_LOG = register(ArtifactType(
+    "ingest_log", "parquet", ("night",), "{night}/ingest/ingest_log.parquet",
+    "every file an ingest looked at: ingested, invalid or duplicate, with the reason",
+    schema=_schema(
+        ("source_path", s), ("sha256", s), ("station", s, True), ("frame_id", s, True),
+        ("status", s), ("reason", s, True),
+    ),
+    sort_by=("source_path",)))
