@@ -9,13 +9,16 @@ ARCHIVE ?= archive
 NIGHT ?=
 export SKYRANGE_ARCHIVE := $(abspath $(ARCHIVE))
 
-.PHONY: install test test-all bench demo lint clean help
+.PHONY: install test test-all bench demo lint clean help night nights audit
 
 help:
 	@echo "make demo      simulate a small stereo night into $(ARCHIVE)/ and process it"
 	@echo "make test      install if needed, run the fast test suite"
 	@echo "make test-all  the whole suite, slow tests included"
 	@echo "make bench     benchmarks (print figures)"
+	@echo "make night NIGHT=N   reprocess one night (ARCHIVE=dir, WORKERS=n, SCHEDULER=tcp://..)"
+	@echo "make nights    reprocess every night of the archive"
+	@echo "make audit NIGHT=N   re-run the night's stages from provenance and compare"
 	@echo "make lint      ruff"
 	@echo "make clean     remove the environment and caches (not the archive)"
 
@@ -40,6 +43,23 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+RUNFLAGS = $(if $(WORKERS),--workers $(WORKERS)) $(if $(SCHEDULER),--scheduler $(SCHEDULER))
+
+# The provenance records decide what is current: `skyrange run` skips every stage whose
+# inputs, parameters and code version are unchanged, so these targets redo only what changed.
+night: $(STAMP)
+	@test -n "$(NIGHT)" || { echo "usage: make night NIGHT=<night id> [ARCHIVE=dir]"; exit 2; }
+	$(BIN)/skyrange --archive $(ARCHIVE) run $(NIGHT) $(RUNFLAGS)
+
+nights: $(STAMP)
+	@nights="$$($(BIN)/skyrange --archive $(ARCHIVE) nights --json | $(BIN)/python -c 'import json,sys; print(" ".join(json.load(sys.stdin)))')"; \
+	if [ -z "$$nights" ]; then echo "no nights in $(ARCHIVE)"; else \
+	$(BIN)/skyrange --archive $(ARCHIVE) run $$nights $(RUNFLAGS); fi
+
+audit: $(STAMP)
+	@test -n "$(NIGHT)" || { echo "usage: make audit NIGHT=<night id> [ARCHIVE=dir]"; exit 2; }
+	$(BIN)/skyrange --archive $(ARCHIVE) audit $(NIGHT)
 
 demo: $(STAMP)
 	$(BIN)/skyrange demo
