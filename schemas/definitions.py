@@ -195,3 +195,35 @@ INGEST_LOG = register(ArtifactType(
         ("status", s), ("reason", s, True),
     ),
     sort_by=("source_path",)))
+
+# --- differencing (issue 5) ---
+# One row per candidate blob per side of a pair in `candidates`; one row per pair in
+# `difference_pairs` (every pair of the night, whatever its status). Pixel coordinates are those
+# of the candidate's own frame (side "left": the left frame). The elongation axis is the blob's
+# principal axis: angle from +x toward +y, endpoints where the axis leaves the blob.
+
+CANDIDATES = register(ArtifactType(
+    "candidates", "parquet", ("night",), "{night}/difference/candidates.parquet",
+    "candidate satellite blobs of each side of each pair (Sec. 5, eq. 15-21)",
+    schema=_schema(
+        ("pair_id", s), ("side", s), ("frame_id", s), ("blob_id", i32), ("n_px", i32),
+        ("n_fragments", i32), ("x_px", f64), ("y_px", f64), ("xw_px", f64), ("yw_px", f64),
+        ("angle_deg", f64), ("x0_px", f64), ("y0_px", f64), ("x1_px", f64), ("y1_px", f64),
+        ("length_px", f64), ("width_px", f64), ("mean_dnu", f64), ("peak_dnu", f64),
+        ("bbox_x0", i32), ("bbox_y0", i32), ("bbox_x1", i32), ("bbox_y1", i32),
+        ("touches_edge", b),
+    ),
+    sort_by=("pair_id", "side", "blob_id")))
+
+DIFFERENCE_PAIRS = register(ArtifactType(
+    "difference_pairs", "parquet", ("night",), "{night}/difference/difference_pairs.parquet",
+    "per pair: differencing status and reason, the left->right star transform and its fit",
+    schema=_schema(
+        ("pair_id", s), ("left_frame", s, True), ("right_frame", s, True), ("status", s),
+        ("reason", s, True), ("mode", s, True), ("transform", s, True), ("scale", f64),
+        ("angle_deg", f64), ("tx_px", f64), ("ty_px", f64), ("transform_rms_px", f64),
+        ("stars_common", i32), ("n_left", i32), ("n_right", i32), ("needs_rematch", b),
+    ),
+    sort_by=("pair_id",)))
+
+__all__ += ["CANDIDATES", "DIFFERENCE_PAIRS"]
