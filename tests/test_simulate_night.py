@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -92,14 +94,19 @@ def test_capture_log_lists_every_frame(small_night):
     assert (log.event == "captured").all()
 
 
-def test_clock_offset_moves_the_true_mid_exposure_not_the_header(tmp_path):
+def _one_pair_with_right_station(tmp_path, **changes):
+    """A one-pair small night whose right station is changed; returns (archive, sc, truth)."""
     sc = get_scenario("small")
     left, right = sc.stations
-    sc = sc.with_(max_pairs=1, stations=(left, right.__class__(**{
-        **right.__dict__, "clock_offset_s": 0.25})))
+    sc = sc.with_(max_pairs=1, stations=(left, dataclasses.replace(right, **changes)))
     archive = Archive(tmp_path)
     simulate_night(archive, sc, seed=1, workers=1)
     frames = read_table("truth_frames", archive.path("truth_frames", night=sc.night)).to_pandas()
+    return archive, sc, frames
+
+
+def test_clock_offset_moves_the_true_mid_exposure_not_the_header(tmp_path):
+    archive, sc, frames = _one_pair_with_right_station(tmp_path, clock_offset_s=0.25)
     dt = (frames.t_mid.iloc[1] - frames.t_mid.iloc[0]) / pd.Timedelta(seconds=1)
     assert dt == pytest.approx(0.25)
     h0 = read_raw_frame(archive.path("raw_frame", night=sc.night, station="feleacu",
@@ -110,13 +117,7 @@ def test_clock_offset_moves_the_true_mid_exposure_not_the_header(tmp_path):
 
 
 def test_mirrored_camera_has_a_reflection_in_its_truth(tmp_path):
-    sc = get_scenario("small")
-    left, right = sc.stations
-    sc = sc.with_(max_pairs=1, stations=(left, right.__class__(**{
-        **right.__dict__, "mirrored": True})))
-    archive = Archive(tmp_path)
-    simulate_night(archive, sc, seed=1, workers=1)
-    frames = read_table("truth_frames", archive.path("truth_frames", night=sc.night)).to_pandas()
+    _, _, frames = _one_pair_with_right_station(tmp_path, mirrored=True)
     R = frames[[f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]].to_numpy().reshape(-1, 3, 3)
     assert list(np.sign(np.linalg.det(R))) == [1.0, -1.0]
     assert list(frames.mirrored) == [False, True]
