@@ -4,6 +4,7 @@
     skyrange catalog import tycho2 CATALOG.DAT OUT.parquet
     skyrange catalog import csv STARS.csv OUT.parquet [--ra-col ...]
     skyrange catalog query CATALOG.parquet --ra --dec --width --height [--mag-min --mag-max]
+    skyrange catalog fetch NIGHT [--vizier-catalog NAME] [--refresh]   (online, astroquery)
 
 Each command's ``func`` takes the parsed ``args`` and returns the exit status: 0 on success,
 2 on bad input (the message, naming the file, goes to stderr).
@@ -17,17 +18,22 @@ import json
 import sys
 from pathlib import Path
 
+from schemas import Archive
 from stages.catalog import (
+    VIZIER_CATALOGS,
+    CatalogConfig,
     CatalogError,
     LocalCatalog,
     estimate_focal,
+    fetch_answers,
     import_csv,
     import_tycho2,
     plot_focal_pairs,
     read_star_table,
 )
 
-__all__ = ["register", "cmd_focal", "cmd_import_tycho2", "cmd_import_csv", "cmd_query"]
+__all__ = ["register", "cmd_focal", "cmd_import_tycho2", "cmd_import_csv", "cmd_query",
+           "cmd_fetch"]
 
 _PLOT_HELP = ("write the pair values and their median as a PNG (like the paper's Fig. 3). "
               "If PATH is an existing directory (or ends with '/'), one PNG per side is "
@@ -146,6 +152,34 @@ def cmd_query(args: argparse.Namespace) -> int:
     return 0
 
 
+@_reports_errors
+def cmd_fetch(args: argparse.Namespace) -> int:
+    """Fill the archive's cache of online catalog answers for a night (network needed)."""
+    try:
+        config = CatalogConfig(provider="vizier", vizier_catalog=args.vizier_catalog,
+                               mag_min=args.mag_min, mag_max=args.mag_max,
+                               margin_px=args.margin_px,
+                               min_separation_arcsec=args.min_separation_arcsec)
+        table = fetch_answers(Archive(getattr(args, "archive", None)), args.night, config,
+                              refresh=args.refresh)
+    except (ImportError, ConnectionError) as exc:
+        print(f"skyrange: error: {exc}", file=sys.stderr)
+        return 2
+    for row in table.itertuples(index=False):
+        how = "already cached" if row.cached else "fetched"
+        print(f"{args.night} {row.region}: {row.n_stars} stars, query {row.query_hash} ({how})")
+    print(f"now run: skyrange run {args.night} --stage catalog --set provider=vizier "
+          f"--set vizier_catalog={args.vizier_catalog}" + "".join(
+              f" --set {k}={getattr(args, k)!r}" for k, d in _FETCH_DEFAULTS.items()
+              if getattr(args, k) != d))
+    return 0
+
+
+_FETCH_DEFAULTS = {"mag_min": CatalogConfig().mag_min, "mag_max": CatalogConfig().mag_max,
+                   "margin_px": CatalogConfig().margin_px,
+                   "min_separation_arcsec": CatalogConfig().min_separation_arcsec}
+
+
 # --------------------------------------------------------------------------------------------
 # registration
 # --------------------------------------------------------------------------------------------
@@ -211,3 +245,21 @@ def register(subparsers) -> None:
                    help="one JSON object: catalog, count, row_groups_read, row_groups_total, "
                         "stars (list of rows)")
     p.set_defaults(func=cmd_query)
+
+    p = catalog.add_parser(
+        "fetch", help="ask VizieR (online, needs astroquery) the catalog stage's queries of a "
+                      "night and cache the answers in the archive",
+        description="For each sky region of NIGHT, the query the catalog stage makes with "
+                    "provider=vizier is sent to VizieR once and its answer stored as "
+                    "NIGHT/catalog_cache/REGION.parquet; the stage then reads it offline. "
+                    "Give the same catalog parameters the stage will run with. Needs "
+                    "`pip install astroquery` and network access.")
+    p.add_argument("night", metavar="NIGHT")
+    p.add_argument("--vizier-catalog", default=CatalogConfig().vizier_catalog,
+                   choices=sorted(VIZIER_CATALOGS), help="VizieR table (default: tycho2)")
+    for key, default in _FETCH_DEFAULTS.items():
+        p.add_argument(f"--{key.replace('_', '-')}", dest=key, type=float, default=default,
+                       help=f"the stage's {key} (default: {default:g})")
+    p.add_argument("--refresh", action="store_true",
+                   help="ask again even where an answer is cached (replaces it)")
+    p.set_defaults(func=cmd_fetch)

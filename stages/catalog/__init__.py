@@ -1,8 +1,10 @@
-"""Catalog stage: intrinsic calibration from star pairs (Sec. 3.2) and the local star catalog
-with region queries (Sec. 4.2).
+"""Catalog stage: intrinsic calibration from star pairs (Sec. 3.2), star catalogs with region
+queries and the reference stars of each sky region of a night (Sec. 4.2).
 
 Modules: :mod:`.focal` (eq. 1-3, star tables, Fig. 3), :mod:`.local` (catalog file, queries,
-crowded stars), :mod:`.importers` (Tycho-2, CSV), :mod:`.errors`.
+crowded stars), :mod:`.importers` (Tycho-2, CSV), :mod:`.providers` (one query interface:
+local file, VizieR, the archive cache of online answers), :mod:`.stage` (the ``catalog``
+stage, registered on import), :mod:`.errors`.
 """
 
 from .errors import CatalogError
@@ -24,10 +26,52 @@ from .local import (
     drop_crowded,
     write_catalog,
 )
+from .providers import (
+    VIZIER_CATALOGS,
+    AnswerCache,
+    CachedProvider,
+    CatalogProvider,
+    CatalogQuery,
+    LocalProvider,
+    NoCachedAnswer,
+    OnlineProvider,
+    VizierProvider,
+    query_hash,
+    select_answer,
+    vizier_to_catalog,
+)
+from .stage import (
+    CatalogConfig,
+    CatalogStage,
+    RegionPlan,
+    fetch_answers,
+    plan_regions,
+    regions_from_frames,
+    select_reference_stars,
+)
 
 __all__ = [
     "COLUMNS",
     "SCHEMA",
+    "VIZIER_CATALOGS",
+    "AnswerCache",
+    "CachedProvider",
+    "CatalogConfig",
+    "CatalogProvider",
+    "CatalogQuery",
+    "CatalogStage",
+    "LocalProvider",
+    "NoCachedAnswer",
+    "OnlineProvider",
+    "RegionPlan",
+    "VizierProvider",
+    "fetch_answers",
+    "plan_regions",
+    "query_hash",
+    "regions_from_frames",
+    "select_answer",
+    "select_reference_stars",
+    "vizier_to_catalog",
     "CatalogError",
     "FocalEstimate",
     "LocalCatalog",

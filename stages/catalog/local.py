@@ -324,6 +324,21 @@ def _check_centre(ra_deg: float, dec_deg: float, **sizes: float) -> float:
     return ra_deg % 360.0
 
 
+def _same_kind(got: pa.DataType, want: pa.DataType) -> bool:
+    """Whether a file column's type can stand for the schema's: the same type, or another
+    width of the same kind (pandas writes strings as large_string, some tools float32)."""
+    if got == want:
+        return True
+    if pa.types.is_dictionary(got):
+        got = got.value_type
+    for kind in (pa.types.is_floating, pa.types.is_integer):
+        if kind(want):
+            return kind(got)
+    if pa.types.is_string(want):
+        return pa.types.is_string(got) or pa.types.is_large_string(got)
+    return False
+
+
 class LocalCatalog:
     """A local catalog file, opened for region queries.
 
@@ -335,7 +350,10 @@ class LocalCatalog:
     Raises
     ------
     CatalogError
-        The file is missing, not Parquet, or lacks a column or has it with another type.
+        The file is missing, not Parquet, or lacks a column or has it with a type of another
+        kind (another width of the same kind, e.g. ``large_string`` or ``float32`` for
+        ``float64``, is read and cast); or, at query time, holds a NaN coordinate in the rows
+        read.
 
     Examples
     --------
@@ -355,9 +373,10 @@ class LocalCatalog:
         for fld in SCHEMA:
             if fld.name not in schema.names:
                 raise CatalogError(path, f"missing column {fld.name!r}")
-            if schema.field(fld.name).type != fld.type:
+            if not _same_kind(schema.field(fld.name).type, fld.type):
                 raise CatalogError(path, f"column {fld.name!r} has type "
                                          f"{schema.field(fld.name).type}, expected {fld.type}")
+        self._cast = any(schema.field(f.name).type != f.type for f in SCHEMA)
         self.row_group_stats = self._read_stats()
         meta = (schema.metadata or {}).get(_META_KEY)
         self.layout: dict = json.loads(meta) if meta else {}
@@ -461,12 +480,43 @@ class LocalCatalog:
 
     # -- queries --------------------------------------------------------------------------
     def read_plan(self, plan: QueryPlan) -> pd.DataFrame:
-        """All rows of the planned row groups, unfiltered, in file order."""
+        """All rows of the planned row groups, unfiltered, in file order.
+
+        Raises
+        ------
+        CatalogError
+            A row read has a NaN, infinite or missing RA, Dec or epoch, or a Dec outside
+            [-90, 90] (files not written by :func:`write_catalog` may): the message names the
+            file, the column and the first such row of the file.
+        """
         if plan.row_groups:
             table = self._file.read_row_groups(list(plan.row_groups), columns=list(COLUMNS))
+            if self._cast:  # column by column: nulls are refused below, naming the column
+                table = pa.table({f.name: table[f.name].cast(f.type) for f in SCHEMA})
         else:
             table = SCHEMA.empty_table()
-        return table.to_pandas()
+        df = table.to_pandas()
+        self._check_rows(df, plan.row_groups)
+        return df
+
+    def _check_rows(self, df: pd.DataFrame, groups: tuple[int, ...]) -> None:
+        for name in _COORD_COLUMNS:
+            values = df[name].to_numpy(dtype=float, na_value=np.nan)
+            bad = ~np.isfinite(values)
+            what = "NaN, infinite or missing values"
+            if name == "dec_deg" and not bad.any():
+                bad = np.abs(values) > 90.0
+                what = "values outside [-90, 90]"
+            if bad.any():
+                sizes = self.row_group_stats["num_rows"].to_numpy()
+                starts = np.r_[0, np.cumsum(sizes)]
+                read_starts = np.r_[0, np.cumsum(sizes[list(groups)])]
+                k = int(np.flatnonzero(bad)[0])
+                g = int(np.searchsorted(read_starts, k, side="right") - 1)
+                row = int(starts[groups[g]] + k - read_starts[g])
+                raise CatalogError(self.path, f"column {name!r} has {what} (first at row "
+                                              f"{row}, star_id {int(df['star_id'].iloc[k])}); "
+                                              "the catalog cannot be used")
 
     def _query(self, plan: QueryPlan, inside, mag_min, mag_max, epoch_jyear) -> pd.DataFrame:
         df = self.read_plan(plan)
