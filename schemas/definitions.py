@@ -134,7 +134,7 @@ CATALOG_ANSWER = register(ArtifactType(
 CATALOG_REGIONS = register(ArtifactType(
     "catalog_regions", "parquet", ("night",), "{night}/catalog/_regions.parquet",
     "per sky region of the night: the catalog query made, how many reference stars it gave, "
-    "status ('ok', 'too_few_stars', 'no_cached_answer', 'provider_error') and the reason",
+    "status ('ok', 'too_few_stars', 'no_cached_answer') and the reason",
     schema=_schema(
         ("region", s), ("source", s), ("ra_deg", f64), ("dec_deg", f64),
         ("width_deg", f64), ("height_deg", f64), ("box_width_deg", f64),
