@@ -324,7 +324,13 @@ def test_vizier_without_a_cached_answer_records_the_region_and_never_goes_online
     run_stage(CatalogStage(CatalogConfig(provider="vizier")), archive, name)
     row = _regions(archive, name).iloc[0]
     assert row.status == "no_cached_answer" and row.provider == "vizier:I/259/tyc2"
-    assert "skyrange catalog fetch" in row.reason and row.query_hash in row.reason
+    assert row.query_hash in row.reason
+    assert "`skyrange catalog fetch 2012-10-22 --vizier-catalog tycho2`" in row.reason
+    run_stage(CatalogStage(CatalogConfig(provider="vizier", vizier_catalog="ucac4",
+                                         mag_max=11.5)), archive, name)
+    row = _regions(archive, name).iloc[0]
+    assert row.provider == "vizier:I/322A/out"
+    assert "fetch 2012-10-22 --vizier-catalog ucac4 --mag-max 11.5`" in row.reason
     assert not archive.find("reference_stars", night=name)
 
 
@@ -391,3 +397,22 @@ def test_bad_parameters_are_refused():
         CatalogConfig(vizier_catalog="hipparcos")
     with pytest.raises(ValueError, match="mag_min <= mag_max"):
         CatalogConfig(mag_min=12.0, mag_max=9.0)
+
+
+def test_catalog_fetch_command_caches_what_the_stage_then_reads(night, monkeypatch, capsys):
+    from pipelines.cli import main
+
+    archive, name = night
+    fake = _FakeOnline(archive.path("star_catalog", night=name))
+    monkeypatch.setattr(VizierProvider, "fetch", lambda self, query: fake.fetch(query))
+    args = ["--archive", str(archive.root), "catalog", "fetch", name, "--mag-max", "11.5"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"{name} SAO54449: " in out and "(fetched)" in out
+    assert "--set mag_max=11.5" in out
+    assert main(args) == 0 and "(already cached)" in capsys.readouterr().out
+    assert len(fake.queries) == 1
+    monkeypatch.setattr(VizierProvider, "fetch", lambda self, query: 1 / 0)  # offline now
+    run_stage(CatalogStage(CatalogConfig(provider="vizier", mag_max=11.5)), archive, name)
+    row = _regions(archive, name).iloc[0]
+    assert row.status == "ok" and _stars(archive, name, "SAO54449").mag.max() <= 11.5

@@ -455,11 +455,12 @@ class VizierProvider(OnlineProvider):
 class NoCachedAnswer(LookupError):
     """Offline, a query has no cached answer."""
 
-    def __init__(self, region: str, key: str, provider_id: str):
+    def __init__(self, region: str, key: str, provider_id: str, command: str | None = None):
         self.region, self.key, self.provider_id = region, key, provider_id
+        command = command or "skyrange catalog fetch NIGHT (same catalog parameters)"
         super().__init__(
             f"region {region}: no cached answer of {provider_id} for query {key}; fetch it "
-            f"once online with `skyrange catalog fetch NIGHT` (same catalog parameters)")
+            f"once online with `{command}`")
 
 
 def answer_table(key: str, provider_id: str, query: CatalogQuery, stars: pd.DataFrame,
@@ -535,14 +536,16 @@ class AnswerCache:
 class CachedProvider(CatalogProvider):
     """An online provider whose answers go through an :class:`AnswerCache` for one region.
 
-    A cached answer is always used. Otherwise: ``offline`` raises :class:`NoCachedAnswer`;
-    online, the inner provider is asked and its answer stored (``refresh`` asks again even
-    when an answer is cached).
+    A cached answer is always used. Otherwise: ``offline`` raises :class:`NoCachedAnswer`
+    (its message names ``fetch_command``, the way to fill the cache); online, the inner
+    provider is asked and its answer stored (``refresh`` asks again even when an answer is
+    cached).
     """
 
     def __init__(self, provider: OnlineProvider, cache: AnswerCache, region: str, *,
-                 offline: bool = True, refresh: bool = False):
+                 offline: bool = True, refresh: bool = False, fetch_command: str | None = None):
         self.provider = provider
+        self.fetch_command = fetch_command
         self.cache = cache
         self.region = region
         self.offline = offline
@@ -560,7 +563,7 @@ class CachedProvider(CatalogProvider):
             self.last_from_cache = True
             return cached
         if self.offline:
-            raise NoCachedAnswer(self.region, key, self.provider.id)
+            raise NoCachedAnswer(self.region, key, self.provider.id, self.fetch_command)
         raw = self.provider.fetch(query)
         self.cache.put(self.region, key, self.provider.id, query, raw)
         self.last_from_cache = False

@@ -50,7 +50,8 @@ from .providers import (
     query_hash,
 )
 
-__all__ = ["CatalogConfig", "CatalogStage", "RegionPlan", "fetch_answers", "plan_regions",
+__all__ = ["CatalogConfig", "CatalogStage", "RegionPlan", "fetch_answers", "fetch_command",
+           "plan_regions",
            "region_id_from_pointing", "regions_from_frames", "select_reference_stars"]
 
 log = logging.getLogger("skyrange.stage.catalog")
@@ -416,7 +417,8 @@ class CatalogStage(Stage):
         try:
             for plan in plans:
                 provider = local if local is not None else CachedProvider(
-                    online, cache, plan.region, offline=True)
+                    online, cache, plan.region, offline=True,
+                    fetch_command=fetch_command(io.night, cfg))
                 key = query_hash(provider.id, plan.query(cfg))
                 row = _status_row(plan, cfg, provider.id, catalog_file, catalog_sha, key)
                 try:
@@ -447,6 +449,16 @@ class CatalogStage(Stage):
 # --------------------------------------------------------------------------------------------
 # Filling the cache (online, outside a stage run)
 # --------------------------------------------------------------------------------------------
+
+def fetch_command(night: str, config: CatalogConfig) -> str:
+    """The ``skyrange catalog fetch`` command that caches the answers ``config`` needs."""
+    default = CatalogConfig()
+    parts = ["skyrange", "catalog", "fetch", night, "--vizier-catalog", config.vizier_catalog]
+    for key in ("mag_min", "mag_max", "margin_px", "min_separation_arcsec"):
+        if getattr(config, key) != getattr(default, key):
+            parts += [f"--{key.replace('_', '-')}", f"{getattr(config, key):g}"]
+    return " ".join(parts)
+
 
 def fetch_answers(archive, night: str, config: CatalogConfig | None = None,
                   provider: OnlineProvider | None = None, *, refresh: bool = False
