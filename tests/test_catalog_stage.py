@@ -161,6 +161,14 @@ def test_a_region_with_too_few_stars_is_recorded_and_the_night_goes_on(night):
     assert len(_stars(archive, name, "SAO54449")) > 30
 
 
+def test_a_region_with_a_bad_size_is_refused_naming_it(night):
+    archive, name = night
+    _edit_manifest(archive, name, regions=(RegionSpec("bad", 16.9, 30.5, -1.0, 1.0),),
+                   schedule=())
+    with pytest.raises(ValueError, match="region bad of night.toml has width_deg -1.0"):
+        run_stage(CatalogStage(), archive, name)
+
+
 def test_min_stars_above_the_count_fails_the_region_with_the_counts(night):
     archive, name = night
     run_stage(CatalogStage(CatalogConfig(min_stars=1000)), archive, name)

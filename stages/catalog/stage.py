@@ -270,8 +270,11 @@ def plan_regions(manifest: NightManifest, headers: Callable[[], Sequence[FrameHe
     plans = []
     if manifest.regions:
         for r in manifest.regions:
-            w = r.width_deg if r.width_deg else cam_w
-            h = r.height_deg if r.height_deg else cam_h
+            w = r.width_deg if r.width_deg is not None else cam_w
+            h = r.height_deg if r.height_deg is not None else cam_h
+            if not (w > 0 and h > 0):
+                raise ValueError(f"night {manifest.night}: region {r.id} of night.toml has "
+                                 f"width_deg {w} and height_deg {h}: both must be > 0")
             epoch = _schedule_epoch(manifest, r.id)
             if epoch is None:
                 f = frames()
