@@ -1,0 +1,12 @@
+"""Star matching and rotation calibration (paper Sec. 4.3-4.5): the ``calibrate`` stage.
+
+Pure modules: :mod:`.project` (reference stars into the image), :mod:`.search` (the eq. 11
+search, coarse to fine), :mod:`.refine` (per-star refinement), :mod:`.asterism` (triangle
+fallback), :mod:`.rotation` (Wahba/SVD R, reprojection refinement, the paper's eq. 14),
+:mod:`.wcs` (TAN WCS); :mod:`.calibrate` chains them per frame and per run; :mod:`.stage`
+is the stage wrapper.
+"""
+
+from .stage import CalibrateConfig, CalibrateStage
+
+__all__ = ["CalibrateConfig", "CalibrateStage"]

@@ -1,0 +1,443 @@
+"""Calibrating one frame, and a run of consecutive frames (cold start, then warm).
+
+A frame is calibrated in the first mode that gives a verified match:
+
+* ``warm``: the previous calibrated frame of the run predicts this one (its R turned with the
+  Earth, ``R(t) = R_prev Rz(omega (t - t_prev))``: the mount tracks the stars), searched in
+  small windows that widen (``warm_ranges_px``) before giving up;
+* ``cold``: the header's pointing guess, every angle, both parities, +/- ``cold_range_px``;
+* ``asterism``: triangle matching of extracted sources, when the cold search found nothing
+  that verifies.
+
+Verification is what stands between a placement and an R: the stars are refined where the
+placement puts them, R is solved with outlier rejection, the stars re-predicted through R and
+refined again, and the match is accepted only if at least ``min_stars`` stars and
+``min_fraction`` of the reference stars in view are found within the residual limits with an
+rms under ``max_rms_px``. Clouds, a blank frame or another region's sky give "no match".
+
+A run (:func:`split_runs`) is the frames of one station and region in time order without a
+gap over ``max_gap_s``; each run starts cold, so runs can be calibrated in parallel.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from astropy.time import Time
+
+from geometry import Camera, RigidTransform, rotation_to_quaternion
+from geometry.orbits import EARTH_ROTATION_RAD_S
+
+from .asterism import extract_sources, match_asterisms
+from .project import nominal_camera, predict_pixels, reference_directions
+from .refine import OK, image_noise, refine_stars
+from .rotation import MIRROR, reproject, solve_rotation
+from .search import Pyramid, SearchSpace, coarse_factor, search
+from .wcs import WCS_COLUMNS, fit_tan_wcs
+
+__all__ = ["ReferenceStars", "MatchSettings", "FrameState", "FrameResult", "calibrate_frame",
+           "calibrate_run", "split_runs", "CALIBRATION_COLUMNS", "MATCH_COLUMNS"]
+
+OUTLIER, CROWDED = "outlier", "crowded"
+_R_COLS = [f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
+CALIBRATION_COLUMNS = [
+    "frame_id", "station", "region", "t_mid", "status", "reason", "mode", "run_id", "dx_px",
+    "dy_px", "alpha_deg", "mirrored", "score", "stars_predicted", "stars_matched",
+    "stars_used", "rms_px", *_R_COLS, "qx", "qy", "qz", "qw", "focal_px", "xc_px", "yc_px",
+    *WCS_COLUMNS]
+MATCH_COLUMNS = ["frame_id", "station", "star_id", "mag", "x_pred_px", "y_pred_px", "x_px",
+                 "y_px", "x_fit_px", "y_fit_px", "resid_px", "peak_dnu", "background_dnu",
+                 "flag", "used"]
+
+
+@dataclass(frozen=True)
+class ReferenceStars:
+    star_id: np.ndarray
+    ra_deg: np.ndarray
+    dec_deg: np.ndarray
+    mag: np.ndarray
+
+    @classmethod
+    def from_table(cls, table) -> ReferenceStars:
+        df = table.to_pandas() if hasattr(table, "to_pandas") else pd.DataFrame(table)
+        df = df.sort_values("star_id", kind="stable")
+        return cls(df.star_id.to_numpy(np.int64), df.ra_deg.to_numpy(float),
+                   df.dec_deg.to_numpy(float), df.mag.to_numpy(np.float32))
+
+    def __len__(self) -> int:
+        return len(self.star_id)
+
+
+@dataclass(frozen=True)
+class MatchSettings:
+    """The knobs of matching and calibration (the stage's Config mirrors them)."""
+
+    cold_range_px: float = 300.0
+    warm_ranges_px: tuple[float, ...] = (24.0, 80.0)
+    warm_angle_deg: float = 0.3
+    try_mirrored: bool = True
+    max_search_stars: int = 40
+    max_peaks: int = 6
+    refine_half_px: int = 3
+    refine_frac: float = 0.05
+    centroid: str = "window"
+    min_snr: float = 5.0
+    min_stars: int = 6
+    min_fraction: float = 0.5
+    max_rms_px: float = 1.0
+    min_score: float = 1.0
+    reject_floor_px: float = 0.6
+    crowded_px: float = 8.0
+    fit_focal: bool = False
+    solver: str = "wahba"
+    asterism: bool = True
+    correlation: str = "auto"
+    max_gap_s: float = 120.0
+
+
+@dataclass
+class FrameState:
+    """What the next frame of a run needs from this one (warm mode)."""
+
+    R: np.ndarray
+    focal_px: float
+    t_mid: Time
+
+
+@dataclass
+class FrameResult:
+    row: dict
+    matches: pd.DataFrame
+    state: FrameState | None = None
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+
+def _rz(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _empty_row(header, status: str, reason: str | None, mode: str | None) -> dict:
+    nan = float("nan")
+    row = {c: nan for c in CALIBRATION_COLUMNS}
+    row.update({"frame_id": header.frame_id, "station": header.station,
+                "region": header.region,
+                "t_mid": pd.Timestamp(header.t_mid.utc.datetime64, tz="UTC"),
+                "status": status, "reason": reason, "mode": mode, "run_id": None,
+                "mirrored": None, "stars_predicted": 0, "stars_matched": 0, "stars_used": 0,
+                "focal_px": float(header.focal_px)})
+    return row
+
+
+def failed_result(header, status: str, reason: str) -> FrameResult:
+    return FrameResult(_empty_row(header, status, reason, None),
+                       pd.DataFrame(columns=MATCH_COLUMNS))
+
+
+def _in_view(xy, width, height, margin):
+    return ((xy[:, 0] >= margin) & (xy[:, 0] <= width - 1 - margin)
+            & (xy[:, 1] >= margin) & (xy[:, 1] <= height - 1 - margin))
+
+
+def _crowded(xy: np.ndarray, radius: float) -> np.ndarray:
+    if len(xy) < 2:
+        return np.zeros(len(xy), bool)
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    return d.min(axis=1) < radius
+
+
+@dataclass
+class _Verified:
+    ok: bool
+    reason: str
+    R: np.ndarray | None = None
+    focal_px: float = float("nan")
+    rms: float = float("nan")
+    n_pred: int = 0
+    n_matched: int = 0
+    n_used: int = 0
+    idx: np.ndarray | None = None  # reference star indices in view
+    xy_pred: np.ndarray | None = None
+    xy_meas: np.ndarray | None = None
+    xy_fit: np.ndarray | None = None
+    resid: np.ndarray | None = None
+    peak: np.ndarray | None = None
+    bg: np.ndarray | None = None
+    flag: np.ndarray | None = None
+    used: np.ndarray | None = None
+    score: float = float("nan")
+
+
+def _mean_contrast(pyr: Pyramid, xy: np.ndarray) -> float:
+    """Eq. 11 per star: the mean log contrast L at the (rounded) positions."""
+    L = pyr[1]
+    ix, iy = np.rint(xy[:, 0]).astype(np.int64), np.rint(xy[:, 1]).astype(np.int64)
+    ok = (ix >= 0) & (ix < L.shape[1]) & (iy >= 0) & (iy < L.shape[0])
+    return float(L[iy[ok], ix[ok]].mean()) if ok.any() else 0.0
+
+
+def _verify(image, pyr, u, xy_placed, mirrored, f, xc, yc, noise,
+            s: MatchSettings) -> _Verified:
+    """Refine at a placement, solve R, re-predict, refine again, solve; accept or not."""
+    H, W = image.shape
+    margin = s.refine_half_px + 1
+    inview = _in_view(xy_placed, W, H, margin)
+    idx = np.flatnonzero(inview)
+    n_pred = len(idx)
+    if n_pred < s.min_stars:
+        return _Verified(False, f"{n_pred} reference stars in view (need {s.min_stars})",
+                         n_pred=n_pred)
+    kw = dict(half=s.refine_half_px, frac=s.refine_frac, noise=noise, min_snr=s.min_snr,
+              centroid=s.centroid)
+    xy_try = xy_placed
+    R, fit, meas = None, None, None
+    for it in range(3):
+        crowded = _crowded(xy_try[idx], s.crowded_px)
+        meas = refine_stars(image, xy_try[idx], **kw)
+        meas.flag[crowded & (meas.flag == OK)] = CROWDED
+        good = meas.ok
+        if good.sum() < max(3, s.min_stars // 2):
+            return _Verified(False, f"{int(good.sum())} of {n_pred} stars found where the best "
+                                    f"placement puts them", n_pred=n_pred,
+                             n_matched=int(good.sum()))
+        fit = solve_rotation(u[idx][good], meas.xy[good], f, xc, yc, mirrored=mirrored,
+                             fit_focal=s.fit_focal, reject_floor_px=s.reject_floor_px,
+                             solver=s.solver)
+        R, f = fit.R, fit.focal_px
+        xy_new = reproject(R, u, f, xc, yc)
+        idx_new = np.flatnonzero(_in_view(xy_new, W, H, margin))
+        if (it >= 1 and np.array_equal(idx_new, idx)) or it == 2:
+            break  # the last measurement was made at the fitted positions of these stars
+        idx, xy_try = idx_new, xy_new
+        n_pred = len(idx)
+        if n_pred < s.min_stars:
+            return _Verified(False, f"{n_pred} reference stars in view after the fit",
+                             n_pred=n_pred)
+    # final measurement at the fitted positions, used flags from the last fit
+    good = meas.ok
+    used = np.zeros(len(idx), bool)
+    used[np.flatnonzero(good)] = fit.used
+    flag = meas.flag.copy()
+    flag[good & ~used] = OUTLIER
+    xy_fit = reproject(R, u[idx], f, xc, yc)
+    resid = np.where(good, np.hypot(*(xy_fit - meas.xy).T), np.nan)
+    n_used, n_matched = int(used.sum()), int(good.sum())
+    rms = fit.rms_px
+    score = _mean_contrast(pyr, xy_fit)
+    v = _Verified(False, "", R, f, rms, n_pred, n_matched, n_used, idx, xy_placed[idx],
+                  np.where(good[:, None], meas.xy, np.nan), xy_fit, resid, meas.peak,
+                  meas.background, flag, used, score)
+    need = max(s.min_stars, int(np.ceil(s.min_fraction * n_pred)))
+    if n_used < need:
+        v.reason = (f"{n_used} of {n_pred} reference stars in view matched (need {need})")
+    elif not rms <= s.max_rms_px:
+        v.reason = f"rms residual {rms:.2f} px over {s.max_rms_px} px"
+    elif not score >= s.min_score:
+        v.reason = (f"the stars are too faint: mean log contrast {score:.2f} under "
+                    f"{s.min_score} (clouds?)")
+    else:
+        v.ok = True
+    return v
+
+
+def _factor_chain(width: int, height: int) -> tuple[int, ...]:
+    k0 = coarse_factor(width, height)
+    chain = [k0]
+    while chain[-1] > 1:
+        nxt = chain[-1] // 4
+        chain.append(nxt if nxt > 1 else 1)
+    return tuple(chain)
+
+
+def _pick_search_stars(pts, mags, centre, reach, n_max):
+    rel = np.hypot(*(pts - centre).T)
+    cand = np.flatnonzero(np.isfinite(rel) & (rel <= reach))
+    order = cand[np.argsort(mags[cand], kind="stable")]
+    return order[:n_max]
+
+
+def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
+                    s: MatchSettings = MatchSettings(), prior: FrameState | None = None,
+                    saturation: float | None = None) -> FrameResult:
+    """Calibrate one frame: star matching (warm if ``prior``, else cold; asterism fallback)
+    and rotation calibration. Never raises for a frame that does not match."""
+    t0 = _time.perf_counter()
+    timings = {}
+    image = np.asarray(image)
+    H, W = image.shape
+    xc, yc = (W - 1) / 2.0, (H - 1) / 2.0
+    centre = np.array([xc, yc])
+    f0 = float(header.focal_px)
+    if len(stars) < s.min_stars:
+        return failed_result(header, "no match",
+                             f"{len(stars)} reference stars for the region (need "
+                             f"{s.min_stars})")
+    t_mid = header.t_mid
+    loc = header.location
+    u = reference_directions(stars.ra_deg, stars.dec_deg, t_mid, loc)
+    bg, noise = image_noise(image)
+    chain = _factor_chain(W, H)
+    pyr = Pyramid(image, chain)
+    timings["prepare"] = _time.perf_counter() - t0
+    best_fail: _Verified | None = None
+    half_diag = 0.5 * np.hypot(W, H)
+
+    def attempt(hyps, pts, sel, mirrored_of, mode, nominal_pts):
+        nonlocal best_fail
+        for hyp in hyps:
+            xy_placed = np.full((len(stars), 2), np.nan)
+            xy_placed[:] = hyp.apply(pts, centre)
+            v = _verify(image, pyr, u, xy_placed, mirrored_of(hyp), f0, xc, yc, noise, s)
+            if v.ok:
+                return hyp, v
+            if best_fail is None or v.n_used > best_fail.n_used:
+                best_fail = v
+        return None
+
+    found = None
+    if prior is not None:
+        tw = _time.perf_counter()
+        dt = float((t_mid - prior.t_mid).to_value("s"))
+        Rp = prior.R @ _rz(EARTH_ROTATION_RAD_S * dt)
+        pts, front = predict_pixels(Camera(Rp, prior.focal_px, W, H), u)
+        pts[~front] = np.nan
+        mirrored = bool(np.linalg.det(Rp) < 0)
+        for w in s.warm_ranges_px:
+            sel = _pick_search_stars(pts, stars.mag, centre, half_diag + w * 1.5,
+                                     s.max_search_stars)
+            if len(sel) < 3:
+                break
+            factors = tuple(k for k in chain if w / k >= 3 or k == 1)
+            space = SearchSpace(w, np.radians(s.warm_angle_deg), parities=(1,))
+            hyps = search(pyr, pts[sel], centre, space, factors=factors, max_peaks=2,
+                          method=s.correlation)
+            found = attempt(hyps[:2], pts, sel, lambda h, m=mirrored: m, "warm", None)
+            if found:
+                mode = "warm"
+                break
+        timings["warm"] = _time.perf_counter() - tw
+    nominal = nominal_camera(header.ra_deg, header.dec_deg, t_mid, loc, f0, W, H)
+    npts, nfront = predict_pixels(nominal, u)
+    npts[~nfront] = np.nan
+    if found is None:
+        tc = _time.perf_counter()
+        sel = _pick_search_stars(npts, stars.mag, centre, half_diag + s.cold_range_px * 1.5,
+                                 s.max_search_stars)
+        if len(sel) >= 3:
+            space = SearchSpace(s.cold_range_px, np.pi,
+                                parities=(1, -1) if s.try_mirrored else (1,))
+            hyps = search(pyr, npts[sel], centre, space, factors=chain, max_peaks=s.max_peaks,
+                          method=s.correlation)
+            found = attempt(hyps, npts, sel, lambda h: h.parity < 0, "cold", None)
+            mode = "cold"
+        timings["cold"] = _time.perf_counter() - tc
+    if found is None and s.asterism:
+        ta = _time.perf_counter()
+        sources = extract_sources(image, bg, noise)
+        sel = _pick_search_stars(npts, stars.mag, centre, half_diag, 20)
+        hyps = match_asterisms(npts[sel], sources, centre) if len(sel) >= 3 else []
+        refined = []
+        for h in hyps:
+            space = SearchSpace(12.0, np.radians(0.5), h.dx, h.dy, h.alpha_rad,
+                                parities=(h.parity,))
+            refined += search(pyr, npts[sel], centre, space, factors=(1,), max_peaks=1,
+                              method=s.correlation)[:1]
+        found = attempt(refined, npts, sel, lambda h: h.parity < 0, "asterism", None)
+        mode = "asterism"
+        timings["asterism"] = _time.perf_counter() - ta
+    if found is None:
+        reason = "no placement of the reference stars verified"
+        if best_fail is not None and best_fail.reason:
+            reason += f"; best: {best_fail.reason}"
+        res = failed_result(header, "no match", reason)
+        res.seconds = _time.perf_counter() - t0
+        res.timings = timings
+        return res
+    hyp, v = found
+    row = _row(header, v, mode, npts, centre, W, H, t_mid, loc)
+    matches = pd.DataFrame({
+        "frame_id": header.frame_id, "station": header.station,
+        "star_id": stars.star_id[v.idx], "mag": stars.mag[v.idx],
+        "x_pred_px": v.xy_pred[:, 0], "y_pred_px": v.xy_pred[:, 1],
+        "x_px": v.xy_meas[:, 0], "y_px": v.xy_meas[:, 1],
+        "x_fit_px": v.xy_fit[:, 0], "y_fit_px": v.xy_fit[:, 1], "resid_px": v.resid,
+        "peak_dnu": v.peak, "background_dnu": v.bg, "flag": v.flag.astype(str),
+        "used": v.used}, columns=MATCH_COLUMNS)
+    res = FrameResult(row, matches, FrameState(v.R, v.focal_px, t_mid))
+    res.seconds = _time.perf_counter() - t0
+    res.timings = timings
+    return res
+
+
+def _row(header, v: _Verified, mode, npts, centre, W, H, t_mid, loc) -> dict:
+    row = _empty_row(header, "ok", None, mode)
+    R = v.R
+    mirrored = bool(np.linalg.det(R) < 0)
+    q = rotation_to_quaternion(MIRROR @ R if mirrored else R)
+    # (dx, dy, alpha) of the final fit relative to the nominal camera (eq. 10 about the centre)
+    ok = np.isfinite(npts[v.idx]).all(axis=1)
+    src = (npts[v.idx][ok] - centre) * np.array([-1.0 if mirrored else 1.0, 1.0])
+    rt = RigidTransform.fit(src, v.xy_fit[ok] - centre) if ok.sum() >= 2 else RigidTransform()
+    cam = Camera(R, v.focal_px, W, H)
+    row.update({"dx_px": rt.tx, "dy_px": rt.ty, "alpha_deg": float(np.degrees(rt.angle_rad)),
+                "mirrored": mirrored, "score": v.score, "stars_predicted": v.n_pred,
+                "stars_matched": v.n_matched, "stars_used": v.n_used, "rms_px": v.rms,
+                **{c: float(R.ravel()[i]) for i, c in enumerate(_R_COLS)},
+                "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "focal_px": v.focal_px,
+                "xc_px": cam.xc, "yc_px": cam.yc, **fit_tan_wcs(cam, t_mid, loc)})
+    return row
+
+
+def split_runs(frames: pd.DataFrame, max_gap_s: float) -> list[list[int]]:
+    """Runs of consecutive frames (row positions of ``frames``): one station and region, in
+    time order, a new run after a gap over ``max_gap_s``. ``frames`` has columns station,
+    region, t_mid (UTC timestamps), frame_id."""
+    runs = []
+    if len(frames) == 0:
+        return runs
+    df = frames.reset_index(drop=True).copy()
+    df["_pos"] = np.arange(len(df))
+    df["_region"] = df.region.fillna("")
+    for _, g in df.sort_values(["station", "_region", "t_mid", "frame_id"],
+                               kind="stable").groupby(["station", "_region"], sort=True):
+        t = g.t_mid.to_numpy(dtype="datetime64[ns]").astype(np.int64) / 1e9
+        start = 0
+        for i in range(1, len(g) + 1):
+            if i == len(g) or t[i] - t[i - 1] > max_gap_s:
+                runs.append([int(p) for p in g._pos.iloc[start:i]])
+                start = i
+    runs.sort(key=lambda r: (frames.station.iloc[r[0]], frames.frame_id.iloc[r[0]]))
+    return runs
+
+
+def calibrate_run(load_frames, stars: ReferenceStars | None, s: MatchSettings,
+                  run_id: str, saturation: float | None = None) -> list[FrameResult]:
+    """Calibrate a run: ``load_frames`` yields (header, image or an error message) in time
+    order; the first frame is matched cold, the next ones warm from the last calibrated
+    frame (within ``max_gap_s``), falling back to cold."""
+    out = []
+    prior: FrameState | None = None
+    for header, image in load_frames:
+        if isinstance(image, str):
+            res = failed_result(header, "failed", image)
+        elif stars is None:
+            res = failed_result(header, "failed", f"no reference stars for region "
+                                                  f"{header.region!r}")
+        else:
+            if prior is not None and abs(float((header.t_mid - prior.t_mid).to_value("s"))) \
+                    > s.max_gap_s:
+                prior = None
+            try:
+                res = calibrate_frame(image, header, stars, s, prior, saturation)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                res = failed_result(header, "failed", f"{type(exc).__name__}: {exc}")
+            if res.state is not None:
+                prior = res.state
+        res.row["run_id"] = run_id
+        out.append(res)
+    return out

@@ -1,0 +1,167 @@
+"""The ``calibrate`` stage: star matching (Sec. 4.3-4.4) and rotation calibration (Sec. 4.5).
+
+Reads the night manifest, the raw frames and the reference stars of each region; writes
+``calibrations`` (one row per frame, whatever its status) and ``star_matches`` (one row per
+calibrated frame and reference star in view). The night is split into runs of consecutive
+frames of one station and region (:func:`stages.starmatch.calibrate.split_runs`); each run is a
+unit of work that starts cold, so the runner can calibrate runs in parallel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import pandas as pd
+
+from schemas import FrameError
+
+from ..base import Connection, Stage, param, register_stage
+from .calibrate import (
+    CALIBRATION_COLUMNS,
+    MATCH_COLUMNS,
+    MatchSettings,
+    ReferenceStars,
+    calibrate_run,
+    split_runs,
+)
+
+__all__ = ["CalibrateStage", "CalibrateConfig"]
+
+_INVALID_UNIT = "invalid-frames"
+
+
+@dataclass(frozen=True)
+class CalibrateConfig:
+    cold_range_px: float = param(300.0, "cold search: |dx|, |dy| up to this [px] (Sec. 4.4)")
+    warm_range_px: float = param(24.0, "warm search: first window around the prediction [px]")
+    warm_widen_px: float = param(80.0, "warm search: the widened window tried next [px]; "
+                                       "then cold")
+    warm_angle_deg: float = param(0.3, "warm search: angle range around the prediction [deg]")
+    try_mirrored: bool = param(True, "cold search also tries the mirror-reversed star pattern")
+    max_search_stars: int = param(40, "brightest reference stars used by the search")
+    max_peaks: int = param(6, "distinct coarse maxima followed down the pyramid and verified")
+    refine_half_px: int = param(3, "refinement window half-size: 3 = 7x7 (Sec. 4.4)")
+    refine_frac: float = param(0.05, "refinement: pixels within this fraction of the local "
+                                     "maximum are averaged (Sec. 4.4)")
+    centroid: str = param("window", "after the paper's refinement: 'window' (Gaussian-windowed "
+                                    "centroid) or 'paper' (none)")
+    min_snr: float = param(5.0, "a star's peak must stand this many noise sigma above the sky")
+    min_stars: int = param(6, "fewest stars for an accepted calibration")
+    min_fraction: float = param(0.5, "fewest accepted stars, as a fraction of the reference "
+                                     "stars in view")
+    max_rms_px: float = param(1.0, "largest rms reprojection residual accepted [px]")
+    min_score: float = param(1.0, "fewest mean log contrast (eq. 11 per star) of the stars in "
+                                  "view: clear frames score 2.5-3.6, frames behind clouds ~0.5")
+    reject_floor_px: float = param(0.6, "outlier rejection never drops residuals under this "
+                                        "[px]")
+    crowded_px: float = param(8.0, "reference stars closer than this to another are not used "
+                                   "[px]")
+    fit_focal: bool = param(False, "refine the focal length with R")
+    solver: str = param("wahba", "'wahba' (orthonormal R, SVD then reprojection refinement) or "
+                                 "'eq14' (the paper's Gauss-Newton on nine entries, projected "
+                                 "to the nearest rotation)")
+    asterism: bool = param(True, "triangle-matching fallback when the cold search fails")
+    correlation: str = param("auto", "search correlation: 'auto', 'sparse' or 'fft'")
+    max_gap_s: float = param(120.0, "a gap longer than this between frames starts a new run "
+                                    "(cold) [s]")
+
+    def settings(self) -> MatchSettings:
+        d = dataclasses.asdict(self)
+        d["warm_ranges_px"] = (d.pop("warm_range_px"), d.pop("warm_widen_px"))
+        return MatchSettings(**d)
+
+
+def _unit_id(station: str, region: str | None, frame_id: str) -> str:
+    return f"{station}.{region or 'no-region'}.{frame_id}"[:128]
+
+
+@register_stage
+class CalibrateStage(Stage):
+    """Matches the reference stars in every frame and calibrates its rotation R (and WCS)."""
+
+    name = "calibrate"
+    version = "1"
+    inputs = {
+        "manifest": Connection("night_manifest", "the night's stations and regions",
+                               prerequisite=True),
+        "frames": Connection("raw_frame", "the frames to calibrate"),
+        "reference_stars": Connection("reference_stars", "reference stars of each region "
+                                                         "(Sec. 4.2)", optional=True),
+    }
+    outputs = {
+        "calibrations": Connection("calibrations", "per frame: status, mode, R, f, WCS"),
+        "matches": Connection("star_matches", "per frame and star: predicted and refined "
+                                              "pixel, flag, used"),
+    }
+    Config = CalibrateConfig
+
+    # -- planning ---------------------------------------------------------------------------
+    def _plan(self, io):
+        plan = getattr(self, "_plan_cache", None)
+        if plan is not None and plan[0] == io.night:
+            return plan[1]
+        rows, invalid = [], []
+        for ref in io.refs("frames"):
+            try:
+                h = io.read_header(ref)
+                if h.station != ref["station"] or h.frame_id != ref["frame"]:
+                    raise FrameError(ref.path, f"header says station {h.station!r} frame "
+                                               f"{h.frame_id!r}, the archive path says "
+                                               f"{ref['station']!r} {ref['frame']!r}")
+            except FrameError as exc:
+                invalid.append((ref, str(exc)))
+                continue
+            rows.append({"frame_id": h.frame_id, "station": h.station, "region": h.region,
+                         "t_mid": pd.Timestamp(h.t_mid.utc.datetime64, tz="UTC"), "ref": ref})
+        frames = pd.DataFrame(rows, columns=["frame_id", "station", "region", "t_mid", "ref"])
+        runs = {}
+        for run in split_runs(frames, self.config.max_gap_s):
+            first = frames.iloc[run[0]]
+            runs[_unit_id(first.station, first.region, first.frame_id)] = (
+                first.region, [frames.ref.iloc[i] for i in run])
+        plan = (runs, invalid)
+        self._plan_cache = (io.night, plan)
+        return plan
+
+    def units(self, io):
+        runs, invalid = self._plan(io)
+        return sorted(runs) + ([_INVALID_UNIT] if invalid else [])
+
+    def run_unit(self, io, unit):
+        runs, invalid = self._plan(io)
+        if unit == _INVALID_UNIT:
+            rows = []
+            for ref, reason in invalid:
+                row = {c: float("nan") for c in CALIBRATION_COLUMNS}
+                row.update({"frame_id": ref["frame"], "station": ref["station"],
+                            "region": None, "t_mid": pd.NaT, "status": "failed",
+                            "reason": reason, "mode": None, "run_id": None, "mirrored": None,
+                            "stars_predicted": 0, "stars_matched": 0, "stars_used": 0})
+                rows.append(row)
+            return {"calibrations": pd.DataFrame(rows, columns=CALIBRATION_COLUMNS),
+                    "matches": pd.DataFrame(columns=MATCH_COLUMNS)}
+        region, refs = runs[unit]
+        stars = None
+        found = io.refs("reference_stars", region=region) if region else []
+        if found:
+            stars = ReferenceStars.from_table(io.read(found[0]))
+
+        def frames():
+            for ref in refs:
+                try:
+                    image, header = io.read(ref)
+                except FrameError as exc:
+                    yield io.read_header(ref), f"unreadable frame: {exc}"
+                    continue
+                yield header, image
+
+        results = calibrate_run(frames(), stars, self.config.settings(), unit)
+        cal = pd.DataFrame([r.row for r in results], columns=CALIBRATION_COLUMNS)
+        parts = [r.matches for r in results if len(r.matches)]
+        matches = (pd.concat(parts, ignore_index=True) if parts
+                   else pd.DataFrame(columns=MATCH_COLUMNS))
+        for col in ("stars_predicted", "stars_matched", "stars_used"):
+            cal[col] = cal[col].astype("int32")
+        return {"calibrations": cal, "matches": matches}
+
