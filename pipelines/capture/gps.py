@@ -1,0 +1,403 @@
+"""GPS time source: UTC for host-clock instants, from NMEA sentences and an optional PPS edge.
+
+How GPS time reaches the laptop (DESIGN.md, "time tags are photon times"):
+
+* The receiver's PPS output (wired to DCD or CTS of the serial port) marks the start of each UTC
+  second to well under a microsecond; the host stamps the edge with its own clock (the latency
+  is the USB adapter's, well under a millisecond with a 1 ms latency timer).
+* The NMEA sentences that follow say *which* second that edge was: their time belongs to the
+  previous edge, and they arrive 50-900 ms after it. Alone they give UTC only to a few hundred ms.
+
+So with PPS, each edge gives a pair (host time of the edge, UTC label) and UTC at any host
+instant follows from a straight-line fit over recent pairs (offset and host-clock rate):
+``TIMESRC = GPS-PPS`` and ``TIMEUNC = pps_unc_s``. Without PPS (none wired, or lost), UTC comes
+from the arrival of each second's first sentence, less the NMEA latency (measured while PPS was
+there, else the configured one): ``TIMESRC = GPS-NMEA`` with ``TIMEUNC = nmea_unc_s`` (a few
+hundred ms), never pretending to millisecond time. When every source is lost the last model
+holds over, its uncertainty growing with the host clock's drift bound.
+
+Only sentences of a valid fix discipline the clock: a receiver without a fix prints the time of
+its battery-backed clock, which may be seconds off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import logging
+import struct
+import termios
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .clock import Clock
+from .nmea import Gga, LineReader, NmeaError, Rmc, Zda, parse
+from .ports import PortError
+
+__all__ = ["GpsConfig", "TimeStamp", "GpsClock", "PpsWatcher", "GpsEvent"]
+
+log = logging.getLogger("skyrange.capture.gps")
+
+_LINES = {"DCD": ("cd", termios.TIOCM_CD), "CTS": ("cts", termios.TIOCM_CTS)}
+
+
+@dataclass(frozen=True)
+class GpsConfig:
+    pps_line: str | None = "DCD"  # "DCD", "CTS" or None (no PPS wired)
+    pps_polarity: str = "assert"  # the on-time edge: "assert" (line goes active) or "clear"
+    pps_unc_s: float = 0.001  # host stamping of a PPS edge (USB latency, scheduling)
+    nmea_latency_s: float = 0.3  # typical delay of the first sentence after its edge
+    nmea_unc_s: float = 0.35  # NMEA-only time uncertainty
+    nmea_max_delay_s: float = 0.98  # a sentence later than this after an edge is not its label
+    pps_timeout_s: float = 1.6  # no edge for this long: PPS lost
+    pps_label_timeout_s: float = 10.0  # edges without a readable label this long: PPS lost
+    pps_latency_s: float = 0.0  # mean delay of the host's edge stamp (USB), subtracted
+    fix_timeout_s: float = 3.5  # no valid sentence for this long: fix lost
+    holdover_ppm: float = 50.0  # bound on the host clock's drift while nothing disciplines it
+    fit_pairs: int = 32  # PPS pairs in the offset/rate fit
+    require_checksum: bool = True
+    error_report_s: float = 60.0  # NMEA errors are logged at most this often
+
+    def __post_init__(self):
+        if self.pps_line not in (None, "DCD", "CTS"):
+            raise ValueError(f"pps_line must be DCD, CTS or none, got {self.pps_line!r}")
+        if self.pps_polarity not in ("assert", "clear"):
+            raise ValueError(f"pps_polarity must be 'assert' or 'clear', "
+                             f"got {self.pps_polarity!r}")
+
+
+@dataclass(frozen=True)
+class TimeStamp:
+    """UTC of a host instant, with where it came from."""
+
+    utc: float  # POSIX seconds, UTC
+    source: str  # TIMESRC: GPS-PPS or GPS-NMEA
+    unc_s: float  # TIMEUNC
+    fix: bool  # the receiver had a valid fix
+    age_s: float  # since the clock model was last disciplined
+    holdover: bool  # the source is lost and the last model is being extrapolated
+
+
+@dataclass(frozen=True)
+class GpsEvent:
+    kind: str  # gps_fix, gps_lost, pps_ok, pps_lost, nmea_errors, gps_position
+    detail: str
+
+
+@dataclass
+class _Epoch:
+    label_s: float  # time of day of the sentences
+    arrival: float  # host time of the first sentence of the epoch
+    valid: bool = False
+
+
+@dataclass
+class GpsClock:
+    """The clock model and fix state, fed with bytes and PPS edges (both host-stamped)."""
+
+    config: GpsConfig = field(default_factory=GpsConfig)
+    reader: LineReader = field(default_factory=LineReader)
+
+    def __post_init__(self):
+        self.edges: deque[float] = deque(maxlen=8)
+        self.pairs: deque[tuple[float, float]] = deque(maxlen=self.config.fit_pairs)
+        self.nmea_offsets: deque[float] = deque(maxlen=16)
+        self.latencies: deque[float] = deque(maxlen=32)
+        self.events: list[GpsEvent] = []
+        self.date: tuple[int, int, int] | None = None
+        self.last_tod: float | None = None
+        self.epoch: _Epoch | None = None
+        self.last_valid = -float("inf")
+        self.last_edge = -float("inf")
+        self.last_pair = -float("inf")
+        self.last_nmea = -float("inf")
+        self.fix = False
+        self.pps_ok = False
+        self.position: tuple[float, float, float | None] | None = None
+        self.sats_used: int | None = None
+        self.errors = {"bad_sentence": 0}
+        self._reported_errors = 0
+        self._errors_reported_at = -float("inf")
+        self._fit: tuple[float, float, float] | None = None  # (host0, offset, rate)
+
+    # -- inputs -------------------------------------------------------------------------------
+    def on_edge(self, t_host: float) -> None:
+        """A PPS on-time edge stamped at host time ``t_host``."""
+        t_host -= self.config.pps_latency_s
+        self.edges.append(t_host)
+        self.last_edge = t_host
+
+    def feed(self, data: bytes, t_host: float) -> None:
+        for raw in self.reader.feed(data, t_host):
+            try:
+                msg = parse(raw.text, require_checksum=self.config.require_checksum)
+            except NmeaError as exc:
+                self.errors["bad_sentence"] += 1
+                log.debug("NMEA: %s: %r", exc, raw.text[:40])
+                continue
+            if msg is not None:
+                self._sentence(msg, raw.t_host)
+
+    def _sentence(self, msg: Rmc | Gga | Zda, t_host: float) -> None:
+        if isinstance(msg, (Rmc, Zda)) and msg.date is not None:
+            self.date = msg.date
+        if msg.time_s is None:
+            return
+        tod = msg.time_s
+        if self.epoch is None or abs(tod - self.epoch.label_s) > 1e-6:
+            self._close_epoch()
+            self.epoch = _Epoch(tod, t_host)
+        if isinstance(msg, Gga):
+            if msg.valid and msg.lat_deg is not None and msg.lon_deg is not None:
+                self.position = (msg.lat_deg, msg.lon_deg, msg.height_m)
+            self.sats_used = msg.sats_used
+        if getattr(msg, "valid", False):  # ZDA says nothing about the fix
+            self.epoch.valid = True
+            self.last_valid = t_host
+
+    def _close_epoch(self) -> None:
+        ep, self.epoch = self.epoch, None
+        if ep is None or not ep.valid or self.date is None:
+            return
+        label = self._utc_label(ep.label_s)
+        self.last_nmea = ep.arrival
+        if abs(label - round(label)) < 1e-6:
+            self._associate(float(round(label)), ep.arrival)
+
+    def _utc_label(self, tod: float) -> float:
+        import calendar
+
+        y, m, d = self.date
+        day0 = calendar.timegm((y, m, d, 0, 0, 0))
+        if self.last_tod is not None and tod < self.last_tod - 43200:
+            day0 += 86400  # midnight passed since the date was read (GGA has no date)
+            self.date = None
+        self.last_tod = tod
+        return day0 + tod
+
+    def _associate(self, label: float, arrival: float) -> None:
+        self.nmea_offsets.append(label - arrival)
+        cands = [e for e in self.edges if 0 < arrival - e < self.config.nmea_max_delay_s]
+        edge = None
+        if self._fit is not None and arrival - self.last_pair < 30.0:
+            # a model exists: the edge whose predicted UTC is the label, whatever the delay
+            for e in reversed(self.edges):
+                if abs(self._predict(e) - label) < 0.1:
+                    edge = e
+                    break
+        elif len(cands) == 1:
+            edge = cands[0]
+        if edge is None:
+            return
+        if self.pairs and self.pairs[-1][0] == edge:
+            return
+        if self.pairs:
+            de, dl = edge - self.pairs[-1][0], label - self.pairs[-1][1]
+            if abs(de - dl) > 0.01:  # a glitch, or a label of another edge: start again
+                self.pairs.clear()
+        self.pairs.append((edge, label))
+        self.latencies.append(arrival - edge)
+        self.last_pair = arrival
+        if len(self.pairs) >= 2:
+            self._refit()
+
+    def _refit(self) -> None:
+        e = np.array([p[0] for p in self.pairs])
+        lab = np.array([p[1] for p in self.pairs])
+        h0 = e[-1]
+        if len(e) >= 3 and e[-1] - e[0] > 2.0:
+            rate, off = np.polyfit(e - h0, lab - e, 1)
+        else:
+            rate, off = 0.0, float(lab[-1] - e[-1])
+        self._fit = (float(h0), float(off), float(rate))
+
+    def _predict(self, t_host: float) -> float:
+        h0, off, rate = self._fit
+        return t_host + off + rate * (t_host - h0)
+
+    # -- state --------------------------------------------------------------------------------
+    def update(self, t_host: float) -> None:
+        """Re-evaluate fix and PPS state at ``t_host``; changes go to ``events``."""
+        if self.epoch is not None and t_host - self.epoch.arrival > 0.99:
+            self._close_epoch()
+        fix = t_host - self.last_valid < self.config.fix_timeout_s
+        if fix != self.fix:
+            self.fix = fix
+            if fix:
+                sats = f", {self.sats_used} satellites used" if self.sats_used else ""
+                pos = ("" if self.position is None else
+                       f", at {self.position[0]:.5f} {self.position[1]:.5f}")
+                self.events.append(GpsEvent("gps_fix", f"GPS fix{sats}{pos}"))
+            else:
+                self.events.append(GpsEvent(
+                    "gps_lost", f"no valid GPS fix for {self.config.fix_timeout_s:g} s: "
+                                "frames flagged, time held over from the last fix"))
+        if self.config.pps_line is not None:
+            # edges keep coming, and the model still knows which second they are
+            pps = (t_host - self.last_edge < self.config.pps_timeout_s
+                   and t_host - self.last_pair < self.config.pps_label_timeout_s)
+            if pps != self.pps_ok:
+                self.pps_ok = pps
+                self.events.append(GpsEvent(
+                    "pps_ok" if pps else "pps_lost",
+                    f"PPS on {self.config.pps_line}: time from PPS edges" if pps else
+                    f"no PPS edge on {self.config.pps_line} for "
+                    f"{self.config.pps_timeout_s:g} s: time held over, then from NMEA"))
+        bad = self.errors["bad_sentence"] + self.reader.stats["partial"] + \
+            self.reader.stats["too_long"] + (self.reader.stats["garbage_bytes"] > 0)
+        if bad > self._reported_errors and (
+                self._reported_errors == 0
+                or t_host - self._errors_reported_at >= self.config.error_report_s):
+            self._errors_reported_at = t_host
+            st = self.reader.stats
+            self.events.append(GpsEvent(
+                "nmea_errors", f"{self.errors['bad_sentence']} bad sentences, "
+                               f"{st['partial']} partial lines, {st['too_long']} over-long, "
+                               f"{st['garbage_bytes']} garbage bytes so far (dropped)"))
+            self._reported_errors = bad
+
+    def synced(self) -> bool:
+        return self._fit is not None or bool(self.nmea_offsets)
+
+    def stamp(self, t_host: float) -> TimeStamp | None:
+        """UTC of host instant ``t_host``, or None if the GPS has never given time."""
+        c = self.config
+        drift = c.holdover_ppm * 1e-6
+        fix = self.fix
+        pps_unc_now = None
+        if self._fit is not None:
+            # an edge is paired up to ~2 s after it happened (its sentences, then the next)
+            age = max(t_host - self.pairs[-1][0], 0.0)
+            pps_unc_now = c.pps_unc_s + drift * max(age - 2.0, 0.0)
+        nmea_fresh = t_host - self.last_nmea < c.fix_timeout_s and bool(self.nmea_offsets)
+        if pps_unc_now is not None and (pps_unc_now < c.nmea_unc_s or not nmea_fresh):
+            holdover = t_host - self.last_edge > c.pps_timeout_s
+            return TimeStamp(self._predict(t_host), "GPS-PPS", pps_unc_now, fix, age, holdover)
+        if self.nmea_offsets:
+            latency = float(np.median(self.latencies)) if len(self.latencies) >= 4 \
+                else c.nmea_latency_s
+            # the first sentence of a second arrives `latency` after the edge it labels
+            off = float(np.median(self.nmea_offsets)) + latency
+            age = max(t_host - self.last_nmea, 0.0)
+            unc = c.nmea_unc_s + drift * max(age - 2.0, 0.0)
+            return TimeStamp(t_host + off, "GPS-NMEA", unc, fix, age, not nmea_fresh)
+        return None
+
+    def drain_events(self) -> list[GpsEvent]:
+        out, self.events = self.events, []
+        return out
+
+
+class PpsWatcher:
+    """Stamps PPS edges on a modem line with the host clock.
+
+    On a :class:`~pipelines.capture.ports.VirtualPort` it registers a line listener. On a real
+    port it runs a thread blocked in ``TIOCMIWAIT`` (Linux), stamping each change as it wakes;
+    where that ioctl is missing it samples the line at 2 kHz.
+    """
+
+    def __init__(self, port, config: GpsConfig, clock: Clock, gps: GpsClock):
+        self.port = port
+        self.attr, self.mask = _LINES[config.pps_line]
+        self.on_level = config.pps_polarity == "assert"
+        self.clock = clock
+        self.gps = gps
+        self._queue: deque[float] = deque()
+        self._stop = threading.Event()
+        self._thread = None
+        if hasattr(port, "add_line_listener"):
+            port.add_line_listener(self._virtual)
+        else:
+            self._thread = threading.Thread(target=self._run, name="pps", daemon=True)
+            self._thread.start()
+
+    def _virtual(self, line: str, level: bool) -> None:
+        if line == self.attr and level == self.on_level:
+            self._queue.append(self.clock.now())
+
+    def _run(self) -> None:  # pragma: no cover - needs a real port with a PPS signal
+        last = None
+        use_ioctl = hasattr(self.port, "fileno")
+        while not self._stop.is_set():
+            try:
+                if use_ioctl:
+                    try:
+                        fcntl.ioctl(self.port.fileno(), termios.TIOCMIWAIT, self.mask)
+                    except OSError:
+                        use_ioctl = False
+                        continue
+                    t = self.clock.now()
+                    bits = struct.unpack("I", fcntl.ioctl(
+                        self.port.fileno(), termios.TIOCMGET, struct.pack("I", 0)))[0]
+                    level = bool(bits & self.mask)
+                else:
+                    self._stop.wait(0.0005)
+                    t = self.clock.now()
+                    level = bool(getattr(self.port, self.attr))
+            except (OSError, PortError, ValueError, TypeError):
+                return
+            if level != last and level == self.on_level:
+                self._queue.append(t)
+            last = level
+
+    def drain(self) -> None:
+        while self._queue:
+            self.gps.on_edge(self._queue.popleft())
+
+    def close(self) -> None:
+        self._stop.set()
+        with contextlib.suppress(Exception):
+            if hasattr(self.port, "add_line_listener") and self._virtual in self.port._listeners:
+                self.port._listeners.remove(self._virtual)
+
+
+class GpsReceiver:
+    """The GPS on its serial port: reads what has arrived, stamps PPS edges, keeps the model.
+
+    ``poll()`` never blocks; call it often (the capture does, every ``poll_s`` while it waits).
+    The clock model survives an unplugged receiver (it holds over) and resumes on replug.
+    """
+
+    def __init__(self, link, config: GpsConfig, clock: Clock):
+        self.link = link
+        self.config = config
+        self.clock = clock
+        self.model = GpsClock(config)
+        self._watcher: PpsWatcher | None = None
+        self._generation = -1
+
+    def poll(self) -> None:
+        port = self.link.port()
+        now = self.clock.now()
+        if port is not None:
+            try:
+                if self.link.generation != self._generation:
+                    self._generation = self.link.generation
+                    if self._watcher is not None:
+                        self._watcher.close()
+                    self._watcher = (PpsWatcher(port, self.config, self.clock, self.model)
+                                     if self.config.pps_line else None)
+                    self.model.reader = LineReader()  # a half line before the unplug is gone
+                if self._watcher is not None:
+                    self._watcher.drain()
+                waiting = port.in_waiting
+                if waiting:
+                    self.model.feed(port.read(waiting), now)
+            except PortError as exc:
+                self.link.failed(exc)
+        self.model.update(now)
+
+    def stamp(self, t_host: float) -> TimeStamp | None:
+        return self.model.stamp(t_host)
+
+    @property
+    def fix(self) -> bool:
+        return self.model.fix
+
+    def close(self) -> None:
+        if self._watcher is not None:
+            self._watcher.close()
+        self.link.close()

@@ -1,0 +1,290 @@
+"""NMEA 0183: a resynchronising line reader and parsers for RMC, GGA and ZDA. Pure: bytes in,
+values out.
+
+A sentence is ``$<talker><type>,<fields>*<checksum>\\r\\n``; the checksum is the XOR of the
+characters between ``$`` and ``*``, as two hex digits. Talkers GP (GPS), GL (GLONASS), GN
+(combined), GA (Galileo), GB/BD (BeiDou) are accepted.
+
+The time in a sentence is the time of the *previous* PPS edge (the receiver computes its fix at
+the edge and prints it afterwards, tens to hundreds of ms late): see :mod:`.gps`.
+"""
+
+from __future__ import annotations
+
+import calendar
+from dataclasses import dataclass, field
+
+__all__ = ["NmeaError", "checksum", "sentence", "parse", "Rmc", "Gga", "Zda", "LineReader",
+           "RawLine", "TALKERS"]
+
+TALKERS = ("GP", "GL", "GN", "GA", "GB", "BD")
+MAX_LINE = 96  # the standard says 82 characters; receivers sometimes exceed it a little
+
+
+class NmeaError(ValueError):
+    """A line that is not a valid sentence (the message says why)."""
+
+
+def checksum(body: str) -> int:
+    """XOR of the characters of ``body`` (what lies between ``$`` and ``*``)."""
+    value = 0
+    for ch in body.encode("ascii"):
+        value ^= ch
+    return value
+
+
+def sentence(body: str) -> bytes:
+    """``body`` framed as a sentence: ``$body*HH\\r\\n`` (what a receiver sends)."""
+    return f"${body}*{checksum(body):02X}\r\n".encode("ascii")
+
+
+@dataclass(frozen=True)
+class Rmc:
+    """Recommended minimum data: time, date, status, position."""
+
+    talker: str
+    time_s: float | None  # seconds of the UTC day
+    date: tuple[int, int, int] | None  # (year, month, day)
+    valid: bool  # status A and mode not N
+    lat_deg: float | None
+    lon_deg: float | None
+    speed_kn: float | None
+    mode: str | None
+
+    @property
+    def utc(self) -> float | None:
+        """The sentence's epoch as POSIX seconds (UTC), when it has both date and time."""
+        return _posix(self.date, self.time_s)
+
+
+@dataclass(frozen=True)
+class Gga:
+    """Fix data: time of day, position, fix quality, satellites used, height."""
+
+    talker: str
+    time_s: float | None
+    lat_deg: float | None
+    lon_deg: float | None
+    quality: int  # 0 no fix, 1 GPS, 2 DGPS, 4/5 RTK, 6 dead reckoning
+    sats_used: int
+    hdop: float | None
+    alt_m: float | None  # above mean sea level
+    geoid_sep_m: float | None  # geoid above the WGS84 ellipsoid
+
+    @property
+    def valid(self) -> bool:
+        return self.quality in (1, 2, 3, 4, 5)
+
+    @property
+    def height_m(self) -> float | None:
+        """Height above the WGS84 ellipsoid (what OBSGEO-H wants)."""
+        if self.alt_m is None:
+            return None
+        return self.alt_m + (self.geoid_sep_m or 0.0)
+
+
+@dataclass(frozen=True)
+class Zda:
+    """Time and date."""
+
+    talker: str
+    time_s: float | None
+    date: tuple[int, int, int] | None
+
+    @property
+    def utc(self) -> float | None:
+        return _posix(self.date, self.time_s)
+
+
+def _posix(date, time_s) -> float | None:
+    if date is None or time_s is None:
+        return None
+    y, m, d = date
+    return calendar.timegm((y, m, d, 0, 0, 0)) + time_s
+
+
+def _float(text: str, what: str) -> float | None:
+    if text == "":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise NmeaError(f"{what} is not a number: {text!r}") from None
+
+
+def _int(text: str, what: str, default: int = 0) -> int:
+    if text == "":
+        return default
+    try:
+        return int(text)
+    except ValueError:
+        raise NmeaError(f"{what} is not an integer: {text!r}") from None
+
+
+def _time(text: str) -> float | None:
+    if text == "":
+        return None
+    if len(text) < 6 or not text[:6].isdigit():
+        raise NmeaError(f"time is not hhmmss[.ss]: {text!r}")
+    h, m = int(text[0:2]), int(text[2:4])
+    s = _float(text[4:], "seconds")
+    if h > 23 or m > 59 or s is None or not 0 <= s < 61:
+        raise NmeaError(f"time out of range: {text!r}")
+    return h * 3600 + m * 60 + s
+
+
+def _check_date(y: int, m: int, d: int, text: str) -> tuple[int, int, int]:
+    if not (1 <= m <= 12 and 1 <= d <= calendar.monthrange(y, m)[1]):
+        raise NmeaError(f"date out of range: {text!r}")
+    return y, m, d
+
+
+def _date_ddmmyy(text: str) -> tuple[int, int, int] | None:
+    if text == "":
+        return None
+    if len(text) != 6 or not text.isdigit():
+        raise NmeaError(f"date is not ddmmyy: {text!r}")
+    d, m, yy = int(text[0:2]), int(text[2:4]), int(text[4:6])
+    # Two-digit years: 1980-2079 (GPS time starts in 1980).
+    return _check_date(2000 + yy if yy < 80 else 1900 + yy, m, d, text)
+
+
+def _coord(value: str, hemi: str, degree_digits: int, what: str) -> float | None:
+    if value == "" and hemi == "":
+        return None
+    if hemi not in ("N", "S", "E", "W") or len(value) < degree_digits + 2:
+        raise NmeaError(f"{what} is not (d)ddmm.mmmm,H: {value!r},{hemi!r}")
+    deg = _int(value[:degree_digits], what)
+    minutes = _float(value[degree_digits:], what)
+    if minutes is None or not 0 <= minutes < 60:
+        raise NmeaError(f"{what} minutes out of range: {value!r}")
+    out = deg + minutes / 60.0
+    if out > (90 if degree_digits == 2 else 180):
+        raise NmeaError(f"{what} out of range: {value!r}")
+    return -out if hemi in ("S", "W") else out
+
+
+def _fields(f: list[str], n: int, kind: str) -> list[str]:
+    if len(f) < n:
+        raise NmeaError(f"{kind} has {len(f)} fields, needs {n}")
+    return f
+
+
+def _rmc(talker: str, f: list[str]) -> Rmc:
+    f = _fields(f, 9, "RMC")
+    mode = f[11] if len(f) > 11 and f[11] else None
+    if f[1] not in ("A", "V"):
+        raise NmeaError(f"RMC status must be A or V, got {f[1]!r}")
+    valid = f[1] == "A" and mode != "N"
+    return Rmc(talker, _time(f[0]), _date_ddmmyy(f[8]), valid,
+               _coord(f[2], f[3], 2, "latitude"), _coord(f[4], f[5], 3, "longitude"),
+               _float(f[6], "speed"), mode)
+
+
+def _gga(talker: str, f: list[str]) -> Gga:
+    f = _fields(f, 11, "GGA")
+    return Gga(talker, _time(f[0]), _coord(f[1], f[2], 2, "latitude"),
+               _coord(f[3], f[4], 3, "longitude"), _int(f[5], "fix quality"),
+               _int(f[6], "satellites used"), _float(f[7], "HDOP"), _float(f[8], "altitude"),
+               _float(f[10], "geoid separation"))
+
+
+def _zda(talker: str, f: list[str]) -> Zda:
+    f = _fields(f, 4, "ZDA")
+    date = None
+    if f[1] and f[2] and f[3]:
+        if not (f[1].isdigit() and f[2].isdigit() and f[3].isdigit() and len(f[3]) == 4):
+            raise NmeaError(f"ZDA date is not dd,mm,yyyy: {f[1:4]}")
+        date = _check_date(int(f[3]), int(f[2]), int(f[1]), ",".join(f[1:4]))
+    return Zda(talker, _time(f[0]), date)
+
+
+_PARSERS = {"RMC": _rmc, "GGA": _gga, "ZDA": _zda}
+
+
+def parse(line: str | bytes, *, require_checksum: bool = True) -> Rmc | Gga | Zda | None:
+    """Parse one sentence. Returns None for a valid sentence of another type (GSV, VTG, ...).
+
+    Raises
+    ------
+    NmeaError
+        Not a sentence, a wrong or missing checksum, an unknown talker, or a malformed field.
+    """
+    if isinstance(line, bytes):
+        try:
+            line = line.decode("ascii")
+        except UnicodeDecodeError:
+            raise NmeaError("not ASCII") from None
+    line = line.strip("\r\n")
+    if not line.startswith("$"):
+        raise NmeaError(f"does not start with '$': {line[:20]!r}")
+    body, star, tail = line[1:].partition("*")
+    if star:
+        if len(tail) != 2:
+            raise NmeaError(f"checksum must be two hex digits, got {tail!r}")
+        try:
+            given = int(tail, 16)
+        except ValueError:
+            raise NmeaError(f"checksum is not hex: {tail!r}") from None
+        if given != checksum(body):
+            raise NmeaError(f"bad checksum: {tail} given, {checksum(body):02X} computed")
+    elif require_checksum:
+        raise NmeaError("no checksum")
+    if not all(32 <= ord(c) < 127 for c in body):
+        raise NmeaError("control characters in the sentence")
+    address, _, rest = body.partition(",")
+    if len(address) != 5 or not address.isalpha() or not address.isupper():
+        raise NmeaError(f"address must be 5 capitals (talker + type), got {address!r}")
+    talker, kind = address[:2], address[2:]
+    if talker not in TALKERS:
+        if kind in _PARSERS:
+            raise NmeaError(f"unknown talker {talker!r}")
+        return None
+    parser = _PARSERS.get(kind)
+    return parser(talker, rest.split(",")) if parser else None
+
+
+@dataclass(frozen=True)
+class RawLine:
+    text: str
+    t_host: float  # when the end of the line arrived
+
+
+@dataclass
+class LineReader:
+    """Splits a byte stream into sentences, resynchronising on ``$``.
+
+    Bytes before a ``$`` are garbage; a ``$`` inside a line means the line was cut (a partial
+    line, dropped); an over-long line is dropped. Counts of each go to ``stats``.
+    """
+
+    max_line: int = MAX_LINE
+    _buf: bytearray = field(default_factory=bytearray)
+    _in_line: bool = False
+    stats: dict[str, int] = field(default_factory=lambda: {
+        "lines": 0, "garbage_bytes": 0, "partial": 0, "too_long": 0})
+
+    def feed(self, data: bytes, t_host: float) -> list[RawLine]:
+        out = []
+        for byte in data:
+            if byte == 0x24:  # '$'
+                if self._in_line and self._buf:
+                    self.stats["partial"] += 1
+                self._buf = bytearray(b"$")
+                self._in_line = True
+            elif not self._in_line:
+                if byte not in (0x0A, 0x0D):
+                    self.stats["garbage_bytes"] += 1
+            elif byte in (0x0A, 0x0D):
+                text = self._buf.decode("latin-1")
+                self._buf = bytearray()
+                self._in_line = False
+                self.stats["lines"] += 1
+                out.append(RawLine(text, t_host))
+            else:
+                self._buf.append(byte)
+                if len(self._buf) > self.max_line:
+                    self.stats["too_long"] += 1
+                    self._buf = bytearray()
+                    self._in_line = False
+        return out

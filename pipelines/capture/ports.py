@@ -1,0 +1,287 @@
+"""Serial ports: the small interface the drivers use, pyserial for real devices, an in-memory
+port for the simulated rig, and reconnection with backoff.
+
+The drivers need only: ``read(n)`` (honouring ``timeout``), ``write(b)``, ``in_waiting``,
+``reset_input_buffer()``, the host-driven lines ``rts``/``dtr``, the device-driven lines
+``cd``/``cts``/``dsr``/``ri``, ``close()`` and ``is_open``. A ``serial.Serial`` has all of these;
+:class:`VirtualPort` implements them over a :class:`~pipelines.capture.clock.VirtualClock`.
+An unplugged device raises ``serial.SerialException`` (an ``OSError``), as pyserial does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import serial
+
+from .clock import Clock, VirtualClock
+
+__all__ = ["PortError", "open_serial", "VirtualPort", "VirtualBus", "Link", "MODEM_LINES"]
+
+log = logging.getLogger("skyrange.capture.ports")
+
+PortError = serial.SerialException
+MODEM_LINES = ("cd", "cts", "dsr", "ri")
+
+
+def open_serial(url: str, baudrate: int = 9600, timeout: float = 0.0):
+    """Open a real port (``/dev/ttyUSB0``, ``COM3``, any pyserial URL such as ``loop://``), 8N1.
+
+    Opening does not toggle RTS/DTR into an unknown state: both are set inactive first (for a
+    camera trigger, inactive means not exposing; the trigger driver sets them explicitly).
+    """
+    port = serial.serial_for_url(url, do_not_open=True, baudrate=baudrate, bytesize=8,
+                                 parity="N", stopbits=1, timeout=timeout, write_timeout=1.0)
+    port.rts = False
+    port.dtr = False
+    port.open()
+    return port
+
+
+class VirtualPort:
+    """The host end of an in-memory serial cable to a simulated device.
+
+    The device pushes bytes with :meth:`feed` and drives its lines with :meth:`set_line`;
+    what the host writes goes to ``device.on_bytes(data)``, and host line changes reach
+    ``device.on_line(name, level)`` after a USB latency drawn in ``latency_s`` (the adapter's
+    delay: what separates the command from the physical edge).
+    """
+
+    def __init__(self, clock: VirtualClock, device=None, *, name: str = "virtual",
+                 latency_s: tuple[float, float] = (0.0, 0.0), seed: int = 0,
+                 timeout: float | None = 0.0):
+        self.clock = clock
+        self.device = device
+        self.name = name
+        self.latency_s = latency_s
+        self.timeout = timeout
+        self._rng = np.random.default_rng(seed)
+        self._rx = bytearray()
+        self._lines = {"rts": False, "dtr": False, "cd": False, "cts": False, "dsr": False,
+                       "ri": False}
+        self._listeners: list[Callable[[str, bool], None]] = []
+        self.is_open = True
+        self.unplugged = False
+
+    # -- host side ----------------------------------------------------------------------------
+    def _check(self) -> None:
+        if self.unplugged:
+            raise PortError(f"{self.name}: device disconnected")
+        if not self.is_open:
+            raise PortError(f"{self.name}: port not open")
+
+    def read(self, size: int = 1) -> bytes:
+        self._check()
+        if not self._rx and self.timeout:
+            self.clock.wait(lambda: bool(self._rx) or self.unplugged, self.timeout)
+            self._check()
+        out = bytes(self._rx[:size])
+        del self._rx[:size]
+        return out
+
+    def write(self, data: bytes) -> int:
+        self._check()
+        data = bytes(data)
+        if self.device is not None and hasattr(self.device, "on_bytes"):
+            self.device.on_bytes(data)
+        return len(data)
+
+    @property
+    def in_waiting(self) -> int:
+        self._check()
+        return len(self._rx)
+
+    def reset_input_buffer(self) -> None:
+        self._check()
+        self._rx.clear()
+
+    def flush(self) -> None:
+        self._check()
+
+    def close(self) -> None:
+        self.is_open = False
+
+    def _latency(self) -> float:
+        lo, hi = self.latency_s
+        return float(self._rng.uniform(lo, hi)) if hi > 0 else 0.0
+
+    def _set_host_line(self, name: str, level: bool) -> None:
+        self._check()
+        level = bool(level)
+        if self._lines[name] == level:
+            return
+        self._lines[name] = level
+        if self.device is not None and hasattr(self.device, "on_line"):
+            delay = self._latency()
+            dev = self.device
+            if delay > 0:
+                self.clock.call_later(delay, lambda: dev.on_line(name, level))
+            else:
+                dev.on_line(name, level)
+
+    rts = property(lambda self: self._lines["rts"],
+                   lambda self, v: self._set_host_line("rts", v))
+    dtr = property(lambda self: self._lines["dtr"],
+                   lambda self, v: self._set_host_line("dtr", v))
+
+    def _get_line(self, name: str) -> bool:
+        self._check()
+        return self._lines[name]
+
+    cd = property(lambda self: self._get_line("cd"))
+    cts = property(lambda self: self._get_line("cts"))
+    dsr = property(lambda self: self._get_line("dsr"))
+    ri = property(lambda self: self._get_line("ri"))
+
+    def add_line_listener(self, fn: Callable[[str, bool], None]) -> None:
+        """Call ``fn(line, level)`` on every device line change, after the port's latency
+        (the virtual equivalent of a thread blocked in TIOCMIWAIT)."""
+        self._listeners.append(fn)
+
+    # -- device side --------------------------------------------------------------------------
+    def feed(self, data: bytes) -> None:
+        if self.is_open and not self.unplugged:
+            self._rx += data
+
+    def set_line(self, name: str, level: bool) -> None:
+        if name not in MODEM_LINES:
+            raise ValueError(f"a device drives {MODEM_LINES}, not {name!r}")
+        level = bool(level)
+        if self._lines[name] == level:
+            return
+        self._lines[name] = level
+        if self.unplugged or not self.is_open:
+            return
+        for fn in list(self._listeners):
+            delay = self._latency()
+            if delay > 0:
+                self.clock.call_later(delay, lambda fn=fn: fn(name, level))
+            else:
+                fn(name, level)
+
+
+class VirtualBus:
+    """Named virtual devices the simulated rig plugs in; :meth:`open` is the port factory.
+
+    ``unplug(name)`` makes the open port fail and refuses reopening until ``plug(name)``.
+    """
+
+    def __init__(self, clock: VirtualClock):
+        self.clock = clock
+        self.devices: dict[str, object] = {}
+        self.ports: dict[str, VirtualPort] = {}
+        self.unplugged: set[str] = set()
+        self.opens: dict[str, int] = {}
+        self._latency: dict[str, tuple[tuple[float, float], int]] = {}
+
+    def attach(self, name: str, device, *, latency_s=(0.0, 0.0), seed: int = 0) -> None:
+        self.devices[name] = device
+        self._latency[name] = (latency_s, seed)
+
+    def open(self, name: str, baudrate: int = 9600, timeout: float = 0.0) -> VirtualPort:
+        if name not in self.devices:
+            raise PortError(f"could not open port {name}: no such device")
+        if name in self.unplugged:
+            raise PortError(f"could not open port {name}: device not present")
+        self.opens[name] = self.opens.get(name, 0) + 1
+        latency, seed = self._latency[name]
+        port = VirtualPort(self.clock, self.devices[name], name=name, latency_s=latency,
+                           seed=seed + 1000 * self.opens[name], timeout=timeout)
+        old = self.ports.get(name)
+        if old is not None:
+            old.close()
+        self.ports[name] = port
+        dev = self.devices[name]
+        if hasattr(dev, "connect"):
+            dev.connect(port)
+        return port
+
+    def unplug(self, name: str) -> None:
+        self.unplugged.add(name)
+        if name in self.ports:
+            self.ports[name].unplugged = True
+
+    def plug(self, name: str) -> None:
+        self.unplugged.discard(name)
+
+
+@dataclass
+class LinkEvent:
+    kind: str  # "device_lost" or "device_back"
+    device: str
+    detail: str
+
+
+class Link:
+    """One device's port, reopened with exponential backoff after the device goes away.
+
+    ``port()`` returns the open port, or None while the device is away (and tries to reopen it
+    when the backoff allows). A driver that gets a ``PortError`` calls :meth:`failed`.
+    State changes are reported to ``on_event(LinkEvent)`` for the capture log.
+    """
+
+    def __init__(self, device: str, opener: Callable[[], object], clock: Clock, *,
+                 backoff_s: tuple[float, float] = (1.0, 30.0),
+                 on_event: Callable[[LinkEvent], None] | None = None):
+        self.device = device
+        self.opener = opener
+        self.clock = clock
+        self.backoff_min, self.backoff_max = backoff_s
+        self.on_event = on_event or (lambda e: None)
+        self._port = None
+        self._next_try = -float("inf")
+        self._delay = self.backoff_min
+        self.lost = False
+        self.generation = 0  # increments on every (re)open: drivers reset their state
+        self.attempts = 0
+
+    def port(self):
+        if self._port is not None:
+            return self._port
+        if self.clock.now() < self._next_try:
+            return None
+        self.attempts += 1
+        try:
+            self._port = self.opener()
+        except (OSError, ValueError) as exc:
+            self._schedule_retry()
+            if not self.lost:
+                self.lost = True
+                self.on_event(LinkEvent("device_lost", self.device, f"cannot open: {exc}"))
+            return None
+        self.generation += 1
+        self._delay = self.backoff_min
+        if self.lost:
+            self.lost = False
+            self.on_event(LinkEvent("device_back", self.device,
+                                    f"reopened after {self.attempts} attempts"))
+        self.attempts = 0
+        return self._port
+
+    def failed(self, exc: BaseException) -> None:
+        """The port raised: close it and retry later."""
+        if self._port is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self._port.close()
+        self._port = None
+        if not self.lost:
+            self.lost = True
+            self.on_event(LinkEvent("device_lost", self.device, str(exc)))
+            self._next_try = -float("inf")  # the first reopen is at once (a glitch, maybe)
+            self._delay = self.backoff_min
+        else:
+            self._schedule_retry()
+
+    def _schedule_retry(self) -> None:
+        self._next_try = self.clock.now() + self._delay
+        self._delay = min(self._delay * 2, self.backoff_max)
+
+    def close(self) -> None:
+        if self._port is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self._port.close()
+        self._port = None

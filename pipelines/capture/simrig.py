@@ -1,0 +1,505 @@
+"""A simulated station rig: GPS (NMEA + PPS), NexStar mount and camera on virtual serial ports,
+on a virtual clock, with faults on demand. For tests and rehearsals (``skyrange rehearse``).
+
+The capture code runs unchanged against it: it opens ``sim:gps``, ``sim:trigger`` and
+``sim:mount`` through :meth:`SimRig.open`, reads the host clock of the
+:class:`~pipelines.capture.clock.VirtualClock` (deliberately off UTC and drifting), and finds
+the camera's files in a real tether folder. The rig records the truth: the true UTC of every
+PPS edge and of every shutter opening, to check the capture's time tags against.
+
+The camera renders, with :func:`pipelines.simulate.render.render_frame`, what it sees when its
+shutter opens: the night's catalog stars and element sets through the mount's pointing (the
+geometry of :mod:`pipelines.simulate.night`: apparent places at mid-exposure, a camera fixed on
+the sky, satellites one light-time late), and writes it to the tether folder a little after
+the exposure, in two parts (a file being written is not yet a frame).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from astropy.io import fits
+from astropy.time import Time
+
+from schemas import Archive, read_table
+
+from .clock import VirtualClock
+from .config import PortSpec, StationConfig
+from .gps import GpsConfig
+from .nexstar import MountConfig, decode_fraction, encode_fraction
+from .nmea import sentence
+from .ports import PortError, VirtualBus
+from .tether import TetherConfig
+from .trigger import TriggerConfig
+
+__all__ = ["Faults", "SimRig", "SimGps", "SimMount", "SimCamera", "SimSky"]
+
+
+@dataclass
+class Faults:
+    """Fault windows in true UTC (POSIX seconds): (start, end)."""
+
+    nmea_garbage: list[tuple[float, float]] = field(default_factory=list)
+    gps_loss: list[tuple[float, float]] = field(default_factory=list)  # no fix, no PPS
+    pps_loss: list[tuple[float, float]] = field(default_factory=list)  # NMEA fine, no PPS
+    mount_silent: list[tuple[float, float]] = field(default_factory=list)
+    unplug: list[tuple[str, float, float]] = field(default_factory=list)  # device, start, end
+    disk_full: list[tuple[float, float]] = field(default_factory=list)
+    missing_frames: set[int] = field(default_factory=set)  # camera trigger numbers (1-based)
+
+    @staticmethod
+    def _in(windows, t: float) -> bool:
+        return any(a <= t < b for a, b in windows)
+
+    @classmethod
+    def parse(cls, spec: str, t0: float) -> Faults:
+        """``kind@start+duration`` items, comma-separated, seconds from ``t0``; ``missing@N``
+        drops the Nth frame; ``unplug-DEVICE@start+duration``. Example:
+        ``gps_loss@60+40,nmea_garbage@10+20,missing@3,unplug-gps@100+15,disk_full@300+999``."""
+        f = cls()
+        for item in filter(None, (s.strip() for s in spec.split(","))):
+            kind, _, when = item.partition("@")
+            if kind == "missing":
+                f.missing_frames.add(int(when))
+                continue
+            start, _, dur = when.partition("+")
+            a = t0 + float(start)
+            b = a + float(dur or 1e9)
+            if kind.startswith("unplug-"):
+                f.unplug.append((kind[len("unplug-"):], a, b))
+            elif kind in ("nmea_garbage", "gps_loss", "pps_loss", "mount_silent", "disk_full"):
+                getattr(f, kind).append((a, b))
+            else:
+                raise ValueError(f"unknown fault {kind!r} in {spec!r}")
+        return f
+
+
+def _nmea_coord(value: float, lat: bool) -> tuple[str, str]:
+    hemi = ("N" if value >= 0 else "S") if lat else ("E" if value >= 0 else "W")
+    v = abs(value)
+    deg = int(v)
+    minutes = (v - deg) * 60
+    return (f"{deg:02d}{minutes:07.4f}" if lat else f"{deg:03d}{minutes:07.4f}"), hemi
+
+
+class SimGps:
+    """A receiver printing RMC, GGA and ZDA every second after its PPS edge."""
+
+    def __init__(self, clock: VirtualClock, faults: Faults, lat: float, lon: float,
+                 height_m: float, *, pps_line: str | None = "cd", pps_active: bool = True,
+                 talker: str = "GN", delay_s: tuple[float, float] = (0.15, 0.45),
+                 seed: int = 0):
+        self.clock, self.faults = clock, faults
+        self.lat, self.lon, self.height = lat, lon, height_m
+        self.pps_line, self.pps_active = pps_line, pps_active
+        self.talker, self.delay_s = talker, delay_s
+        self.rng = np.random.default_rng(seed)
+        self.port = None
+        self.edges: list[float] = []  # true UTC of every PPS edge sent
+
+    def connect(self, port) -> None:
+        self.port = port
+        if self.pps_line:
+            port.set_line(self.pps_line, not self.pps_active)
+
+    def start(self) -> None:
+        self.clock.call_at(math.floor(self.clock.true_time) + 1.0, self._tick)
+
+    def _tick(self) -> None:
+        t = round(self.clock.true_time)
+        lost = Faults._in(self.faults.gps_loss, t)
+        if self.pps_line and self.port is not None and not lost \
+                and not Faults._in(self.faults.pps_loss, t):
+            self.port.set_line(self.pps_line, self.pps_active)
+            self.edges.append(t)
+            port = self.port
+            self.clock.call_later(0.1, lambda: port.set_line(self.pps_line, not self.pps_active))
+        delay = float(self.rng.uniform(*self.delay_s))
+        self.clock.call_at(t + delay, lambda: self._emit(t, lost))
+        self.clock.call_at(t + 1.0, self._tick)
+
+    def sentences(self, t: float, lost: bool) -> bytes:
+        tm = Time(t, format="unix", scale="utc").datetime
+        hms = f"{tm:%H%M%S}.00"
+        ddmmyy = f"{tm:%d%m%y}"
+        tk = self.talker
+        if lost:
+            return (sentence(f"{tk}RMC,{hms},V,,,,,,,{ddmmyy},,,N")
+                    + sentence(f"{tk}GGA,{hms},,,,,0,00,99.9,,M,,M,,")
+                    + sentence(f"{tk}ZDA,{hms},{tm:%d},{tm:%m},{tm:%Y},00,00"))
+        la, ns = _nmea_coord(self.lat, True)
+        lo, ew = _nmea_coord(self.lon, False)
+        sep = 40.0
+        return (sentence(f"{tk}RMC,{hms},A,{la},{ns},{lo},{ew},0.01,0.0,{ddmmyy},,,A")
+                + sentence(f"{tk}GGA,{hms},{la},{ns},{lo},{ew},1,09,0.9,"
+                           f"{self.height - sep:.1f},M,{sep:.1f},M,,")
+                + sentence(f"{tk}ZDA,{hms},{tm:%d},{tm:%m},{tm:%Y},00,00"))
+
+    def _emit(self, t: float, lost: bool) -> None:
+        data = self.sentences(t, lost)
+        if Faults._in(self.faults.nmea_garbage, t) and self.rng.random() < 0.4:
+            data = self._corrupt(data)
+        if self.port is None:
+            return
+        # 9600 baud: about 1 ms a character; deliver in a few chunks, cutting lines
+        cuts = sorted(self.rng.integers(1, len(data), 3))
+        pieces = np.split(np.frombuffer(data, np.uint8), cuts)
+        port = self.port
+        for k, piece in enumerate(pieces):
+            at = int(sum(len(p) for p in pieces[:k + 1])) * 0.00104
+            chunk = piece.tobytes()
+            self.clock.call_later(at, lambda b=chunk: port.feed(b))
+
+    def _corrupt(self, data: bytes) -> bytes:
+        lines = data.split(b"\r\n")[:-1]
+        out = bytes(self.rng.integers(0, 256, 7, dtype=np.uint8))  # line noise
+        cut, bad = self.rng.permutation(len(lines))[:2]
+        for i, line in enumerate(lines):
+            if i == cut:
+                out += line[: len(line) // 2]  # cut: no end of line, next '$' resyncs
+            elif i == bad:
+                out += line[:-2] + (b"00" if line[-2:] != b"00" else b"11") + b"\r\n"
+            else:
+                out += line + b"\r\n"
+        return out
+
+
+class SimMount:
+    """A NexStar hand controller on an equatorial mount that slews at ``slew_deg_s``."""
+
+    def __init__(self, clock: VirtualClock, faults: Faults, *, slew_deg_s: float = 4.0,
+                 pointing_error_deg: float = 0.02, reply_s: float = 0.03, seed: int = 0):
+        self.clock, self.faults = clock, faults
+        self.slew_deg_s, self.err, self.reply_s = slew_deg_s, pointing_error_deg, reply_s
+        self.rng = np.random.default_rng(seed)
+        self.port = None
+        self._buf = bytearray()
+        self.ra, self.dec = 0.0, 90.0  # parked at the pole (mount coordinates)
+        self.slew_end = -math.inf
+        self.target = self._from = (self.ra, self.dec)
+        self.tracking = 0
+        self.aligned = True
+        self.commands: list[bytes] = []
+
+    def connect(self, port) -> None:
+        self.port = port
+        self._buf.clear()
+
+    def pointing(self) -> tuple[float, float]:
+        return (self.ra, self.dec) if self.clock.true_time >= self.slew_end else self.target
+
+    def on_bytes(self, data: bytes) -> None:
+        if Faults._in(self.faults.mount_silent, self.clock.true_time):
+            return
+        self._buf += data
+        lengths = {b"K": 2, b"T": 2, b"r": 18, b"R": 10}
+        while self._buf:
+            n = lengths.get(bytes(self._buf[:1]), 1)
+            if len(self._buf) < n:
+                return
+            cmd, self._buf = bytes(self._buf[:n]), self._buf[n:]
+            self.commands.append(cmd)
+            reply = self._answer(cmd)
+            if reply is not None:
+                self.clock.call_later(self.reply_s, lambda r=reply, p=self.port: p.feed(r))
+
+    def _answer(self, cmd: bytes) -> bytes | None:
+        c = cmd[:1]
+        slewing = self.clock.true_time < self.slew_end
+        if c == b"K":
+            return cmd[1:2] + b"#"
+        if c == b"V":
+            return bytes([4, 21]) + b"#"
+        if c == b"e":
+            ra, dec = self._from if slewing else (self.ra, self.dec)
+            return f"{encode_fraction(ra)},{encode_fraction(dec)}#".encode()
+        if c == b"r":
+            text = cmd[1:].decode("ascii", "replace")
+            ra = decode_fraction(text[:8])
+            dec = decode_fraction(text[9:17])
+            dec = dec - 360.0 if dec > 180 else dec
+            dist = math.hypot((ra - self.ra + 180) % 360 - 180, dec - self.dec)
+            self.slew_end = self.clock.true_time + 2.0 + dist / self.slew_deg_s
+            self.target = (ra, dec)
+            self._from = (self.ra, self.dec)
+            e = self.rng.normal(0, self.err, 2)
+            self.ra = (ra + e[0] / max(math.cos(math.radians(dec)), 0.1)) % 360
+            self.dec = float(np.clip(dec + e[1], -90, 90))
+            return b"#"
+        if c == b"L":
+            return b"1#" if slewing else b"0#"
+        if c == b"M":
+            self.slew_end = self.clock.true_time
+            return b"#"
+        if c == b"J":
+            return bytes([1 if self.aligned else 0]) + b"#"
+        if c == b"t":
+            return bytes([self.tracking]) + b"#"
+        if c == b"T":
+            self.tracking = cmd[1]
+            return b"#"
+        return None  # unknown: the hand controller says nothing
+
+
+class SimSky:
+    """What a camera at a station sees: catalog stars and satellites, rendered."""
+
+    def __init__(self, station, width: int, height: int, focal_px: float, *, stars=None,
+                 tles=(), roll_deg: float = 0.0, psf_sigma_px: float = 1.1,
+                 flux_mag12_dnu: float = 1500.0, background_dnu: float = 5.0,
+                 sat_dnu: float = 35.0, seed: int = 0):
+        from geometry import Station
+
+        self.station = station if isinstance(station, Station) else Station(
+            station.id, station.lat_deg, station.lon_deg, station.height_m)
+        self.width, self.height, self.focal = width, height, focal_px
+        self.stars, self.tles = stars, list(tles)
+        self.roll, self.sigma = roll_deg, psf_sigma_px
+        self.flux12, self.background, self.sat_dnu = flux_mag12_dnu, background_dnu, sat_dnu
+        self.seed = seed
+
+    def render(self, t_open: float, t_close: float, ra_deg: float, dec_deg: float,
+               frame_no: int) -> np.ndarray:
+        from astropy import units as u
+
+        from geometry import (
+            Camera,
+            apparent_direction_itrs,
+            propagate_itrs,
+            rotation_from_radec,
+            star_unit_vectors_itrs,
+        )
+        from geometry.orbits import EARTH_ROTATION_RAD_S
+        from pipelines.simulate.night import rz
+        from pipelines.simulate.render import FrameScene, render_frame
+
+        t0 = Time(t_open, format="unix", scale="utc")
+        exptime = t_close - t_open
+        tm = t0 + exptime / 2 * u.s
+        R = rotation_from_radec(ra_deg, dec_deg, self.roll, tm, location=self.station.location)
+        cam = Camera(R, self.focal, self.width, self.height)
+        star_xy, star_flux = np.zeros((0, 2)), np.zeros(0)
+        if self.stars is not None and len(self.stars):
+            s = self.stars
+            radius = math.degrees(math.hypot(self.width, self.height) / self.focal)
+            dra = ((s.ra_deg.to_numpy() - ra_deg + 180) % 360 - 180) * math.cos(
+                math.radians(dec_deg))
+            near = np.hypot(dra, s.dec_deg.to_numpy() - dec_deg) < radius
+            s = s[near]
+            if len(s):
+                u_st = star_unit_vectors_itrs(
+                    s.ra_deg.to_numpy(), s.dec_deg.to_numpy(), tm,
+                    pm_ra_cosdec_mas_yr=s.pm_ra_cosdec_mas_yr.to_numpy(),
+                    pm_dec_mas_yr=s.pm_dec_mas_yr.to_numpy(), ref_epoch=2000.0,
+                    location=self.station.location)
+                sx, sy, front = cam.project(u_st)
+                keep = front & cam.in_image(sx, sy, margin=-20)
+                star_xy = np.stack([sx[keep], sy[keep]], axis=-1)
+                star_flux = self.flux12 * 10 ** (-0.4 * (s.mag.to_numpy()[keep] - 12.0))
+        sat_xy, sat_flux = [], []
+        if self.tles and exptime > 0:
+            k = 96  # samples along a streak: dense enough to look continuous
+            frac = (np.arange(k) + 0.5) / k
+            times = t0 + frac * exptime * u.s
+            prop = propagate_itrs(self.tles, times)
+            for oi in range(len(self.tles)):
+                pos, vel = prop.position_km[oi], prop.velocity_km_s[oi]
+                if not np.all(np.isfinite(pos)):
+                    continue
+                d = apparent_direction_itrs(pos, vel, self.station.itrs_km)
+                rk = R @ rz(EARTH_ROTATION_RAD_S * (frac - 0.5) * exptime)
+                ck = np.einsum("kij,kj->ki", rk, d)
+                if np.any(ck[:, 2] <= 0):
+                    continue
+                x = cam.xc + self.focal * ck[:, 0] / ck[:, 2]
+                y = cam.yc + self.focal * ck[:, 1] / ck[:, 2]
+                if not np.any(cam.in_image(x, y, margin=-30)):
+                    continue
+                length = float(np.hypot(x[-1] - x[0], y[-1] - y[0]))
+                sat_xy.append(np.stack([x, y], axis=-1))
+                sat_flux.append(self.sat_dnu * np.sqrt(2 * np.pi) * self.sigma
+                                * (length + np.sqrt(2 * np.pi) * self.sigma))
+        scene = FrameScene(width=self.width, height=self.height, psf_sigma_px=self.sigma,
+                           star_xy=star_xy, star_flux=star_flux, sat_xy=sat_xy,
+                           sat_flux=sat_flux, background_dnu=self.background, hot_pixels=None,
+                           cosmic_rays=0.0)
+        return render_frame(scene, np.random.default_rng([self.seed, frame_no]))
+
+
+class SimCamera:
+    """A DSLR on the remote cable: opens its shutter ``lag_s`` after the contact closes and
+    writes each frame into the tether folder ``write_s`` after the exposure."""
+
+    def __init__(self, clock: VirtualClock, faults: Faults, folder: Path, sky: SimSky | None,
+                 mount: SimMount | None, trigger: TriggerConfig, *, exptime_s: float,
+                 lag_s: float, write_s: float = 0.8, fmt: str = "jpeg",
+                 fallback_pointing: tuple[float, float] = (0.0, 0.0)):
+        self.clock, self.faults, self.folder = clock, faults, Path(folder)
+        self.sky, self.mount, self.trigger = sky, mount, trigger
+        self.exptime_s, self.lag_s, self.write_s, self.fmt = exptime_s, lag_s, write_s, fmt
+        self.fallback = fallback_pointing
+        self.active = trigger.polarity == "assert"
+        # a camera's file numbering goes on from what its card (the folder) holds
+        numbers = [int(p.stem[4:]) for p in self.folder.glob("IMG_*.*") if p.stem[4:].isdigit()]
+        self.count = max(numbers, default=0)
+        self._open: float | None = None
+        self.exposures: list[dict] = []  # truth: true UTC of shutter open/close, file written
+
+    def on_line(self, name: str, level: bool) -> None:
+        if name.upper() != self.trigger.shutter_line:
+            return
+        closed = level == self.active
+        now = self.clock.true_time
+        if closed and self._open is None:
+            self.count += 1
+            self._open = now + self.lag_s
+            if self.trigger.mode == "pulse":
+                n, t_open = self.count, self._open
+                self.clock.call_at(t_open + self.exptime_s, lambda: self._end(n, t_open))
+        elif not closed and self._open is not None and self.trigger.mode == "bulb":
+            n, t_open = self.count, self._open
+            self.clock.call_at(now + self.lag_s, lambda: self._end(n, t_open))
+
+    def _end(self, n: int, t_open: float) -> None:
+        self._open = None
+        t_close = self.clock.true_time
+        pointing = self.mount.pointing() if self.mount is not None else self.fallback
+        rec = {"n": n, "open_utc": t_open, "close_utc": t_close, "file": None,
+               "pointing": pointing}
+        self.exposures.append(rec)
+        if n in self.faults.missing_frames:
+            return
+        self.clock.call_later(self.write_s, lambda: self._write(rec))
+
+    def _encode(self, rec: dict) -> list[tuple[str, bytes]]:
+        if self.sky is not None:
+            img = self.sky.render(rec["open_utc"], rec["close_utc"], *rec["pointing"], rec["n"])
+        else:
+            img = np.random.default_rng(rec["n"]).poisson(5.0, (48, 64)).astype(np.uint8)
+        stem = f"IMG_{rec['n']:04d}"
+        raw = b"II*\x00" + bytes(64)  # a stand-in: no RAW encoder here
+        if self.fmt in ("jpeg", "jpeg+cr2"):
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_GRAY2BGR),
+                                   [cv2.IMWRITE_JPEG_QUALITY, 95])
+            assert ok
+            out = [(f"{stem}.JPG", buf.tobytes())]
+            return out + ([(f"{stem}.CR2", raw)] if self.fmt == "jpeg+cr2" else [])
+        if self.fmt == "fits":
+            bio = io.BytesIO()
+            fits.PrimaryHDU(img.astype(np.uint16)).writeto(bio)
+            return [(f"{stem}.FITS", bio.getvalue())]
+        if self.fmt == "cr2":
+            return [(f"{stem}.CR2", raw)]
+        raise ValueError(f"unknown camera format {self.fmt!r}")
+
+    def _write(self, rec: dict) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        files = self._encode(rec)
+        rec["file"] = files[0][0]
+        for name, data in files:
+            half = len(data) // 2
+            path = self.folder / name
+            path.write_bytes(data[:half])  # the camera is still writing ...
+
+            def rest(path=path, tail=data[half:]):
+                with open(path, "ab") as fh:
+                    fh.write(tail)
+            self.clock.call_later(0.2, rest)  # ... and finishes 0.2 s later
+
+
+class SimRig:
+    """A whole station: the devices on a virtual bus, faults scheduled, and a matching config.
+
+    Parameters
+    ----------
+    station : schemas.StationSpec
+        From the night manifest (position and camera).
+    tether : Path
+        The folder the virtual camera writes into.
+    """
+
+    def __init__(self, clock: VirtualClock, station, tether: Path, *,
+                 faults: Faults | None = None, exptime_s: float = 5.0, lag_s: float = 0.08,
+                 trigger: TriggerConfig | None = None, gps: GpsConfig | None = None,
+                 sky: SimSky | None = None, fmt: str = "jpeg", seed: int = 0,
+                 line_latency_s: tuple[float, float] = (0.0001, 0.0006),
+                 mount: bool = True, mount_at: tuple[float, float] | None = None):
+        self.clock = clock
+        self.faults = faults or Faults()
+        self.station = station
+        self.tether = Path(tether)
+        # the capture's latency calibration: the mean of the rig's USB line latency, as one
+        # would measure it on the real adapter (a loop from the shutter line into DCD)
+        mean_latency = sum(line_latency_s) / 2
+        self.trigger_cfg = trigger or TriggerConfig(shutter_line="RTS", focus_line="DTR",
+                                                    line_latency_s=mean_latency)
+        self.gps_cfg = gps or GpsConfig(pps_line="DCD", pps_latency_s=mean_latency)
+        self.lag_s = lag_s
+        self.bus = VirtualBus(clock)
+        pps = {"DCD": "cd", "CTS": "cts", None: None}[self.gps_cfg.pps_line]
+        self.gps = SimGps(clock, self.faults, station.lat_deg, station.lon_deg,
+                          station.height_m, pps_line=pps,
+                          pps_active=self.gps_cfg.pps_polarity == "assert", seed=seed)
+        self.mount = SimMount(clock, self.faults, seed=seed + 1) if mount else None
+        if self.mount is not None and mount_at is not None:  # not parked: already pointing
+            self.mount.ra, self.mount.dec = mount_at
+        self.camera = SimCamera(clock, self.faults, self.tether, sky, self.mount,
+                                self.trigger_cfg, exptime_s=exptime_s, lag_s=lag_s, fmt=fmt)
+        self.bus.attach("gps", self.gps, latency_s=line_latency_s, seed=seed + 2)
+        self.bus.attach("trigger", self.camera, latency_s=line_latency_s, seed=seed + 3)
+        if self.mount is not None:
+            self.bus.attach("mount", self.mount, latency_s=(0.0, 0.0), seed=seed + 4)
+        for device, a, b in self.faults.unplug:
+            clock.call_at(a, lambda d=device: self.bus.unplug(d))
+            clock.call_at(b, lambda d=device: self.bus.plug(d))
+        self.gps.start()
+
+    def open(self, url: str, baudrate: int = 9600):
+        """The port factory the capture gets: ``sim:gps``, ``sim:trigger``, ``sim:mount``."""
+        if not url.startswith("sim:"):
+            raise PortError(f"the simulated rig has no port {url!r}")
+        return self.bus.open(url[4:], baudrate)
+
+    def disk_usage(self, path):
+        total, used, free = shutil.disk_usage(path)
+        if Faults._in(self.faults.disk_full, self.clock.true_time):
+            return total, total - 5_000_000, 5_000_000
+        return total, used, free
+
+    def config(self, **changes) -> StationConfig:
+        """The station config that matches this rig's wiring."""
+        kw = dict(
+            station=self.station.id, gps_port=PortSpec("sim:gps"), gps=self.gps_cfg,
+            trigger_port=PortSpec("sim:trigger"), trigger=self.trigger_cfg,
+            tether=TetherConfig(self.tether, timeout_s=10.0, stable_s=0.3, poll_s=0.1),
+            mount_port=PortSpec("sim:mount") if self.mount is not None else None,
+            mount=MountConfig(), shutter_lag_s=self.lag_s, min_free_mb=50.0, frame_mb=5.0)
+        kw.update(changes)
+        return StationConfig(**kw)
+
+
+def load_sky(archive: Archive, night: str, station, *, roll_deg: float = 0.0,
+             seed: int = 0) -> SimSky:
+    """The sky of a night in the archive (its star catalog and element sets) for a station."""
+    from geometry import read_tles
+
+    manifest = archive.manifest(night)
+    stars = None
+    if manifest.catalog_file:
+        path = archive.path("star_catalog", night=night)
+        if path.exists():
+            stars = read_table("star_catalog", path).to_pandas()
+    tles = []
+    if manifest.tle_file:
+        path = archive.path("tle", night=night)
+        if path.exists():
+            tles = read_tles(path, strict=False)
+    cam = station.camera
+    return SimSky(station, cam.width_px, cam.height_px, cam.focal_px, stars=stars, tles=tles,
+                  roll_deg=roll_deg, seed=seed)

@@ -1,0 +1,247 @@
+"""Frames from the camera's tether folder into the raw frame contract.
+
+The camera software (gphoto2 ``--capture-tethered``, EOS Utility, ...) writes each frame into a
+folder. After a trigger the capture waits for a *new* file there that is complete (a JPEG ends
+with its EOI marker, a FITS file is whole 2880-byte blocks that astropy can read) and whose size
+has stopped changing, converts it to a grayscale FITS by :func:`schemas.write_raw_frame` (atomic,
+Rice-compressed), and keeps the camera's original file beside it in ``original/``.
+
+Formats: JPEG (OpenCV; colour is converted to luminance), FITS (astropy; a colour cube is
+averaged over its planes). Canon CR2 needs a RAW decoder (LibRaw); none is a dependency, so a
+CR2-only frame is refused with a clear message (and its original is still kept): set the camera
+to JPEG, or to JPEG+RAW, where the JPEG is converted and the CR2 kept beside it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from astropy.io import fits
+
+from schemas import Archive, atomic_write, sha256_file
+
+from .clock import Clock
+
+__all__ = ["TetherConfig", "TetherFolder", "UnsupportedFrame", "load_grayscale", "is_complete",
+           "original_path", "keep_original", "FRAME_SUFFIXES", "frame_kind"]
+
+JPEG_SUFFIXES = (".jpg", ".jpeg")
+FITS_SUFFIXES = (".fits", ".fit", ".fts")
+RAW_SUFFIXES = (".cr2", ".cr3", ".nef", ".arw", ".dng")
+FRAME_SUFFIXES = JPEG_SUFFIXES + FITS_SUFFIXES + RAW_SUFFIXES
+
+
+class UnsupportedFrame(ValueError):
+    """A frame file that cannot be converted (the message says what to do)."""
+
+
+@dataclass(frozen=True)
+class TetherConfig:
+    folder: Path
+    timeout_s: float = 20.0  # after the end of the exposure, the frame must have arrived
+    stable_s: float = 0.5  # its size unchanged for this long
+    poll_s: float = 0.2
+    companion_s: float = 1.0  # after a JPEG, wait this long for its RAW twin (JPEG+RAW)
+
+
+def frame_kind(path: Path) -> str | None:
+    """'jpeg', 'fits', 'raw' or None, from the suffix."""
+    s = path.suffix.lower()
+    if s in JPEG_SUFFIXES:
+        return "jpeg"
+    if s in FITS_SUFFIXES:
+        return "fits"
+    if s in RAW_SUFFIXES:
+        return "raw"
+    return None
+
+
+def is_complete(path: Path) -> bool:
+    """Whether a frame file is whole (not still being written)."""
+    try:
+        size = path.stat().st_size
+        if size == 0:
+            return False
+        kind = frame_kind(path)
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+            if kind == "jpeg":
+                fh.seek(max(size - 64, 0))
+                tail = fh.read().rstrip(b"\x00")
+                return head[:2] == b"\xff\xd8" and tail.endswith(b"\xff\xd9")
+            if kind == "raw":
+                return head in (b"II*\x00", b"MM\x00*")
+        if kind == "fits":
+            if size % 2880:
+                return False
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "file may have been truncated": it is
+                with fits.open(path, memmap=False) as hdul:
+                    for hdu in hdul:
+                        if hdu.header.get("NAXIS", 0):
+                            _ = hdu.data
+                            return True
+            return False
+    except (OSError, ValueError, TypeError):
+        return False
+    return False
+
+
+def load_grayscale(path: Path) -> np.ndarray:
+    """The frame as a 2-D grayscale image: uint8, uint16 or float32 (the raw frame contract).
+
+    Raises
+    ------
+    UnsupportedFrame
+        A RAW file (no decoder here), or a file that does not decode.
+    """
+    kind = frame_kind(path)
+    if kind == "raw":
+        raise UnsupportedFrame(
+            f"{path.name}: {path.suffix.upper()[1:]} RAW frames need a RAW decoder (LibRaw), "
+            "which skyrange does not include; set the camera to JPEG, or JPEG+RAW (the JPEG is "
+            "converted and the RAW kept beside it)")
+    if kind == "jpeg":
+        img = cv2.imdecode(np.fromfile(path, np.uint8), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise UnsupportedFrame(f"{path.name}: not a decodable JPEG")
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4
+                               else cv2.COLOR_BGR2GRAY)
+        return _contract_dtype(img, path)
+    if kind == "fits":
+        try:
+            with fits.open(path, memmap=False) as hdul:
+                data = next((h.data for h in hdul if h.header.get("NAXIS", 0)
+                             and h.data is not None), None)
+        except (OSError, ValueError, TypeError) as exc:
+            raise UnsupportedFrame(f"{path.name}: not a readable FITS file: {exc}") from None
+        if data is None:
+            raise UnsupportedFrame(f"{path.name}: FITS file without an image")
+        data = np.asarray(data)
+        if data.ndim == 3 and data.shape[0] in (3, 4):
+            data = data[:3].mean(axis=0)  # RGB cube -> luminance-like mean
+            return data.astype(np.float32)
+        if data.ndim != 2:
+            raise UnsupportedFrame(f"{path.name}: FITS image has shape {data.shape}, "
+                                   "need 2-D or a 3-plane colour cube")
+        return _contract_dtype(data, path)
+    raise UnsupportedFrame(f"{path.name}: not a frame format skyrange reads "
+                           f"({', '.join(FRAME_SUFFIXES)})")
+
+
+def _contract_dtype(img: np.ndarray, path: Path) -> np.ndarray:
+    img = np.ascontiguousarray(img, dtype=img.dtype.newbyteorder("="))
+    if img.dtype in (np.uint8, np.uint16, np.float32):
+        return img
+    if np.issubdtype(img.dtype, np.integer):
+        lo, hi = (int(img.min()), int(img.max())) if img.size else (0, 0)
+        if lo >= 0 and hi <= 65535:
+            return img.astype(np.uint16)
+    if np.issubdtype(img.dtype, np.number):
+        return img.astype(np.float32)
+    raise UnsupportedFrame(f"{path.name}: image type {img.dtype} is not a number")
+
+
+def original_path(archive: Archive, night: str, station: str, frame_id: str,
+                  suffix: str) -> Path:
+    """Where the camera's original file of a raw frame is kept: ``original/`` beside the raw
+    frames (a subfolder, so that an original FITS is never taken for a raw frame)."""
+    raw = archive.path("raw_frame", night=night, station=station, frame=frame_id)
+    return raw.parent / "original" / f"{frame_id}{suffix.lower()}"
+
+
+def keep_original(src: Path, dest: Path) -> str:
+    """Copy ``src`` to ``dest`` atomically (never over a different file); its sha256."""
+    digest = sha256_file(src)
+    if dest.exists():
+        if sha256_file(dest) == digest:
+            return digest
+        raise FileExistsError(f"{dest} exists with other content: not overwritten")
+    with open(src, "rb") as fin, atomic_write(dest, "wb") as fout:
+        shutil.copyfileobj(fin, fout, 1 << 20)
+    return digest
+
+
+class TetherFolder:
+    """The camera's output folder, watched through the capture's clock."""
+
+    def __init__(self, config: TetherConfig, clock: Clock,
+                 wait: Callable[[float], None] | None = None):
+        self.config = config
+        self.clock = clock
+        self.wait = wait or clock.sleep  # wait(seconds): the capture's, keeps reading the GPS
+        self.expect_twin = False  # learned: the camera writes JPEG+RAW pairs
+        Path(config.folder).mkdir(parents=True, exist_ok=True)
+
+    def snapshot(self) -> dict[str, tuple[int, int]]:
+        """The frame files there now: name -> (mtime_ns, size). A file written again under an
+        old name (a camera whose numbering restarted) differs from its entry, so it is new."""
+        out = {}
+        try:
+            with os.scandir(self.config.folder) as it:
+                for e in it:
+                    if e.name.startswith(".") or frame_kind(Path(e.name)) is None:
+                        continue
+                    try:
+                        if e.is_file():
+                            st = e.stat()
+                            out[e.name] = (st.st_mtime_ns, st.st_size)
+                    except FileNotFoundError:
+                        continue
+        except FileNotFoundError:
+            pass
+        return out
+
+    def new_since(self, known: dict[str, tuple[int, int]]) -> list[str]:
+        """Names of files that are not in ``known`` or have changed since, sorted."""
+        return sorted(n for n, sig in self.snapshot().items() if known.get(n) != sig)
+
+    def wait_for_frame(self, known: dict, deadline_host: float) -> list[Path]:
+        """New complete files of one frame (a JPEG or FITS, maybe with its RAW twin, or a RAW
+        alone), or [] if none is complete and stable by ``deadline_host``."""
+        folder = Path(self.config.folder)
+        sizes: dict[str, tuple[int, float]] = {}
+        while True:
+            now = self.clock.now()
+            ready = []
+            for name in self.new_since(known):
+                p = folder / name
+                try:
+                    size = p.stat().st_size
+                except FileNotFoundError:
+                    continue
+                prev = sizes.get(name)
+                if prev is None or prev[0] != size:
+                    sizes[name] = (size, now)
+                elif now - prev[1] >= self.config.stable_s and is_complete(p):
+                    ready.append(p)
+            if ready:
+                return self._group(ready, known, deadline_host)
+            if now >= deadline_host:
+                return []
+            self.wait(min(self.config.poll_s, max(deadline_host - now, 0.0) + 1e-3))
+
+    def _group(self, ready: list[Path], known: dict, deadline_host: float) -> list[Path]:
+        """The first ready file and its twins of the same stem (JPEG+RAW): twins already being
+        written are waited for; once a twin has been seen, later frames wait for theirs."""
+        folder = Path(self.config.folder)
+        stem = ready[0].stem
+        end = min(self.clock.now() + self.config.companion_s, deadline_host)
+        while True:
+            twins = [folder / n for n in self.new_since(known) if Path(n).stem == stem]
+            complete = [p for p in twins if is_complete(p)]
+            waiting_for = len(complete) < len(twins) or (self.expect_twin and len(twins) < 2)
+            if not waiting_for or self.clock.now() >= end:
+                break
+            self.wait(self.config.poll_s)
+        if len(complete) > 1:
+            self.expect_twin = True
+        return sorted(complete, key=lambda p: (frame_kind(p) == "raw", p.name))

@@ -1,0 +1,122 @@
+"""Frames from the tether folder (pipelines.capture.tether)."""
+
+from __future__ import annotations
+
+import io
+
+import cv2
+import numpy as np
+import pytest
+from astropy.io import fits
+
+from pipelines.capture.clock import VirtualClock
+from pipelines.capture.tether import (
+    TetherConfig,
+    TetherFolder,
+    UnsupportedFrame,
+    is_complete,
+    keep_original,
+    load_grayscale,
+)
+
+
+def jpeg_bytes(gray: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR),
+                           [cv2.IMWRITE_JPEG_QUALITY, 100])
+    assert ok
+    return buf.tobytes()
+
+
+@pytest.fixture
+def gray():
+    return np.tile(np.arange(64, dtype=np.uint8) * 3, (48, 1))
+
+
+def test_a_colour_jpeg_becomes_its_grayscale_uint8(tmp_path, gray):
+    p = tmp_path / "IMG_0001.JPG"
+    p.write_bytes(jpeg_bytes(gray))
+    img = load_grayscale(p)
+    assert img.dtype == np.uint8 and img.shape == (48, 64)
+    assert np.abs(img.astype(int) - gray).max() <= 2
+
+
+def test_a_fits_frame_keeps_its_uint16_values(tmp_path):
+    data = np.arange(48 * 64, dtype=np.uint16).reshape(48, 64) * 7
+    p = tmp_path / "frame.fits"
+    fits.PrimaryHDU(data).writeto(p)
+    img = load_grayscale(p)
+    assert img.dtype == np.uint16 and np.array_equal(img, data)
+
+
+def test_a_colour_fits_cube_is_averaged_to_float32(tmp_path):
+    cube = np.stack([np.full((4, 5), v, np.uint16) for v in (10, 20, 60)])
+    p = tmp_path / "rgb.fits"
+    fits.PrimaryHDU(cube).writeto(p)
+    img = load_grayscale(p)
+    assert img.dtype == np.float32 and np.all(img == 30.0)
+
+
+def test_a_cr2_is_refused_with_what_to_do(tmp_path):
+    p = tmp_path / "IMG_0001.CR2"
+    p.write_bytes(b"II*\x00" + bytes(100))
+    with pytest.raises(UnsupportedFrame, match="JPEG\\+RAW"):
+        load_grayscale(p)
+
+
+def test_a_half_written_jpeg_is_not_complete(tmp_path, gray):
+    data = jpeg_bytes(gray)
+    p = tmp_path / "IMG_0001.JPG"
+    p.write_bytes(data[: len(data) // 2])
+    assert not is_complete(p)
+    p.write_bytes(data)
+    assert is_complete(p)
+
+
+def test_a_truncated_fits_is_not_complete(tmp_path):
+    bio = io.BytesIO()
+    fits.PrimaryHDU(np.zeros((100, 100), np.uint16)).writeto(bio)
+    p = tmp_path / "f.fits"
+    p.write_bytes(bio.getvalue()[:2880 * 3])
+    assert not is_complete(p)
+
+
+def test_the_wait_returns_a_new_file_only_once_it_is_complete_and_stable(tmp_path, gray):
+    clock = VirtualClock(0.0)
+    tether = TetherFolder(TetherConfig(tmp_path, stable_s=0.5, poll_s=0.1), clock)
+    (tmp_path / "IMG_0000.JPG").write_bytes(jpeg_bytes(gray))  # an old frame
+    known = tether.snapshot()
+    data = jpeg_bytes(gray)
+    p = tmp_path / "IMG_0001.JPG"
+    clock.call_at(1.0, lambda: p.write_bytes(data[:100]))
+    clock.call_at(1.7, lambda: p.write_bytes(data))
+    assert tether.wait_for_frame(known, deadline_host=10.0) == [p]
+    assert 2.2 <= clock.true_time < 2.5  # stable for 0.5 s after the last write
+
+
+def test_no_file_by_the_deadline_gives_nothing(tmp_path):
+    clock = VirtualClock(0.0)
+    tether = TetherFolder(TetherConfig(tmp_path), clock)
+    assert tether.wait_for_frame(tether.snapshot(), deadline_host=3.0) == []
+    assert clock.true_time == pytest.approx(3.0, abs=0.01)
+
+
+def test_jpeg_and_raw_twins_come_together_jpeg_first(tmp_path, gray):
+    clock = VirtualClock(0.0)
+    tether = TetherFolder(TetherConfig(tmp_path, stable_s=0.2, poll_s=0.1), clock)
+    known = tether.snapshot()
+    (tmp_path / "IMG_0007.CR2").write_bytes(b"II*\x00" + bytes(10))
+    (tmp_path / "IMG_0007.JPG").write_bytes(jpeg_bytes(gray))
+    got = tether.wait_for_frame(known, deadline_host=5.0)
+    assert [p.name for p in got] == ["IMG_0007.JPG", "IMG_0007.CR2"]
+
+
+def test_an_original_is_copied_never_over_a_different_file(tmp_path):
+    src = tmp_path / "a.jpg"
+    src.write_bytes(b"one")
+    dest = tmp_path / "kept" / "f.jpg"
+    digest = keep_original(src, dest)
+    assert dest.read_bytes() == b"one" and len(digest) == 64
+    assert keep_original(src, dest) == digest  # the same file again: fine
+    src.write_bytes(b"two")
+    with pytest.raises(FileExistsError):
+        keep_original(src, dest)
