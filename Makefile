@@ -9,7 +9,7 @@ ARCHIVE ?= archive
 NIGHT ?=
 export SKYRANGE_ARCHIVE := $(abspath $(ARCHIVE))
 
-.PHONY: install test test-all bench demo lint clean help night nights audit
+.PHONY: install test test-all bench demo lint clean help night nights audit report
 
 help:
 	@echo "make demo      simulate a small stereo night into $(ARCHIVE)/ and process it"
@@ -17,6 +17,7 @@ help:
 	@echo "make test-all  the whole suite, slow tests included"
 	@echo "make bench     benchmarks (print figures)"
 	@echo "make night NIGHT=N   reprocess one night (ARCHIVE=dir, WORKERS=n, SCHEDULER=tcp://..)"
+	@echo "make report NIGHT=N  Table 2, per-frame table and the HTML report of a processed night"
 	@echo "make nights    reprocess every night of the archive"
 	@echo "make audit NIGHT=N   re-run the night's stages from provenance and compare"
 	@echo "make lint      ruff"
@@ -51,6 +52,10 @@ RUNFLAGS = $(if $(WORKERS),--workers $(WORKERS)) $(if $(SCHEDULER),--scheduler $
 night: $(STAMP)
 	@test -n "$(NIGHT)" || { echo "usage: make night NIGHT=<night id> [ARCHIVE=dir]"; exit 2; }
 	$(BIN)/skyrange --archive $(ARCHIVE) run $(NIGHT) $(RUNFLAGS)
+
+report: $(STAMP)
+	@test -n "$(NIGHT)" || { echo "usage: make report NIGHT=<night id> [ARCHIVE=dir]"; exit 2; }
+	$(BIN)/skyrange --archive $(ARCHIVE) report $(NIGHT)
 
 nights: $(STAMP)
 	@nights="$$($(BIN)/skyrange --archive $(ARCHIVE) nights --json | $(BIN)/python -c 'import json,sys; print(" ".join(json.load(sys.stdin)))')"; \

@@ -227,3 +227,93 @@ DIFFERENCE_PAIRS = register(ArtifactType(
     sort_by=("pair_id",)))
 
 __all__ += ["CANDIDATES", "DIFFERENCE_PAIRS"]
+
+# --- triangulation, predictions, report (issue 8) ---
+# `predictions`: one row per pair and catalog object predicted within a margin of either frame
+# (SGP4 at the pair's t_mid; pixels through each frame's calibrated R, the apparent direction
+# with light time and diurnal aberration). `triangulation_pairs`: one row per row of `pairs`
+# (every pair, whatever happened), status "ok" (ranged; it may hold no detection) or
+# "not_ranged" with the reason. `triangulation_matches`: every left/right candidate couple that
+# passed the 50 px epipolar test, with what became of it. `report_objects` is the paper's Table 2
+# per object; `report_frames` one row per pair and object in both fields or detected.
+
+PREDICTIONS = register(ArtifactType(
+    "predictions", "parquet", ("night",), "{night}/predict/predictions.parquet",
+    "per pair and catalog object near a field: SGP4 ECEF at t_mid, ranges, predicted pixels "
+    "in both calibrated frames, in-field flags",
+    schema=_schema(
+        ("pair_id", s), ("t_mid", UTC_TS), ("object_id", s), ("name", s), ("orbit_class", s),
+        ("x_ecef_km", f64), ("y_ecef_km", f64), ("z_ecef_km", f64),
+        ("x_ecef_lt_km", f64), ("y_ecef_lt_km", f64), ("z_ecef_lt_km", f64),
+        ("range_left_km", f64), ("range_right_km", f64), ("range_left_lt_km", f64),
+        ("x_left_px", f64), ("y_left_px", f64), ("x_right_px", f64), ("y_right_px", f64),
+        ("in_left", b), ("in_right", b), ("pointing_left", s), ("pointing_right", s),
+    ),
+    sort_by=("pair_id", "object_id")))
+
+TRIANGULATION_PAIRS = register(ArtifactType(
+    "triangulation_pairs", "parquet", ("night",), "{night}/triangulate/pairs.parquet",
+    "per pair: ranged ('ok') or 'not_ranged' with the reason (calibration or differencing "
+    "failed on a side, unpaired), candidate and detection counts",
+    schema=_schema(
+        ("pair_id", s), ("region", s, True), ("t_mid", UTC_TS, True),
+        ("left_frame", s, True), ("right_frame", s, True), ("status", s), ("reason", s, True),
+        ("n_left", i32), ("n_right", i32), ("n_matches", i32), ("n_detections", i32),
+        ("sigma_cal_left_px", f64), ("sigma_cal_right_px", f64),
+    ),
+    sort_by=("pair_id",)))
+
+TRIANGULATION_MATCHES = register(ArtifactType(
+    "triangulation_matches", "parquet", ("night",), "{night}/triangulate/matches.parquet",
+    "per left/right candidate couple within the epipolar distance: matched points, method "
+    "('axis', 'centroid'), range, sigma, outcome ('detection' or why rejected), identification",
+    schema=_schema(
+        ("pair_id", s), ("left_blob", i32), ("right_blob", i32),
+        ("x_left", f64), ("y_left", f64), ("x_right", f64), ("y_right", f64),
+        ("epipolar_dist_px", f64), ("crossing_dist_px", f64), ("axis_angle_deg", f64),
+        ("method", s), ("range_left_km", f64), ("range_rl_km", f64), ("sigma_range_km", f64),
+        ("outcome", s), ("object_id", s, True), ("ident_left_arcsec", f64),
+        ("ident_right_arcsec", f64), ("ident_range_err_km", f64),
+    ),
+    sort_by=("pair_id", "left_blob", "right_blob")))
+
+REPORT_OBJECTS = register(ArtifactType(
+    "report_objects", "parquet", ("night",), "{night}/report/objects.parquet",
+    "per catalog object seen in both fields (paper Table 2): span, frames visible and detected, "
+    "detection rate, mean predicted and measured range, mean error, mean absolute error",
+    schema=_schema(
+        ("object_id", s), ("name", s), ("class", s), ("region", s, True),
+        ("first_utc", UTC_TS), ("last_utc", UTC_TS), ("span_s", f64),
+        ("frames_visible", i32), ("frames_detected", i32), ("detection_rate", f64),
+        ("mean_predicted_range_km", f64), ("mean_measured_range_km", f64),
+        ("mean_error_km", f64), ("mae_km", f64), ("mean_sigma_km", f64),
+    ),
+    sort_by=("first_utc", "object_id")))
+
+REPORT_FRAMES = register(ArtifactType(
+    "report_frames", "parquet", ("night",), "{night}/report/frames.parquet",
+    "per pair and object in both fields or detected: predicted and measured range, error, "
+    "sigma; false detections (object_id null) too",
+    schema=_schema(
+        ("pair_id", s), ("t_mid", UTC_TS), ("object_id", s, True), ("name", s, True),
+        ("in_both", b), ("detected", b), ("predicted_range_km", f64),
+        ("measured_range_km", f64), ("error_km", f64), ("sigma_range_km", f64),
+        ("pair_status", s), ("reason", s, True),
+    ),
+    sort_by=("pair_id", "object_id")))
+
+REPORT_HTML = register(ArtifactType(
+    "report_html", "text", ("night",), "{night}/report/report.html",
+    "the night report: Table 2, range against time per object (Figs. 16-18), example "
+    "detections, calibration quality, failures; self-contained (images embedded)"))
+
+REPORT_OBJECTS_CSV = register(ArtifactType(
+    "report_objects_csv", "text", ("night",), "{night}/report/objects.csv",
+    "report_objects as CSV"))
+
+REPORT_FRAMES_CSV = register(ArtifactType(
+    "report_frames_csv", "text", ("night",), "{night}/report/frames.csv",
+    "report_frames as CSV"))
+
+__all__ += ["PREDICTIONS", "TRIANGULATION_PAIRS", "TRIANGULATION_MATCHES", "REPORT_OBJECTS",
+            "REPORT_FRAMES", "REPORT_HTML", "REPORT_OBJECTS_CSV", "REPORT_FRAMES_CSV"]

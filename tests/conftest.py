@@ -121,3 +121,24 @@ def small_night(tmp_path_factory):
     archive = Archive(tmp_path_factory.mktemp("small-night") / "archive")
     result = simulate_night(archive, get_scenario("small"), seed=1, workers=2)
     return archive, result.night
+
+
+# --- triangulation, predictions, report (issue 8) ---------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def standin_short_paper(tmp_path_factory):
+    """TEST STAND-IN night (tests/triangulate_standin.py): the paper's six passes cut to 40 s,
+    truth only (no frames rendered), with the real element sets when ../shared has them;
+    ``calibrations`` from the true rotations, ``candidates`` from the true streaks with noise
+    and false blobs; one left frame's calibration marked failed. Predict, triangulate and
+    report have run. Returns (archive, night). Do not modify it."""
+    from triangulate_standin import run_products, short_paper_scenario, standin_night
+
+    tle = SHARED_TESTDATA / "tle_2012-10-22_gnss_molniya.txt"
+    archive = standin_night(tmp_path_factory.mktemp("standin") / "archive",
+                            short_paper_scenario(), seed=5, night="paper-short",
+                            tle_path=tle if tle.exists() else None,
+                            fail_frames=("feleacu-00003",))
+    run_products(archive, "paper-short")
+    return archive, "paper-short"

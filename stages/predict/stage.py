@@ -1,0 +1,200 @@
+"""The ``predict`` stage (see the package docstring)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from astropy.time import Time
+
+from geometry import Camera, Station, apparent_direction_itrs, parse_tles, propagate_itrs
+from geometry.orbits import C_KM_S, EARTH_ROTATION_RAD_S, Tle
+from schemas import get_artifact
+
+from ..base import Connection, Stage, param, register_stage
+
+__all__ = ["PredictConfig", "PredictStage", "orbit_class", "predict_pairs", "PairCameras"]
+
+
+@dataclass(frozen=True)
+class PredictConfig:
+    margin_px: float = param(150.0, "predictions are kept for objects within this distance "
+                                    "outside either frame [px]")
+    block_pairs: int = param(24, "pairs per propagation block (the prefilter's time step)")
+
+
+def orbit_class(tle: Tle) -> str:
+    """MEO, HEO, GEO or LEO from the mean motion (rev/day) and the eccentricity."""
+    n = float(tle.line2[52:63])
+    e = float("0." + tle.line2[26:33].strip())
+    if e > 0.25:
+        return "HEO"
+    if 0.9 < n < 1.1:
+        return "GEO"
+    if n > 6.0:
+        return "LEO"
+    return "MEO"
+
+
+@dataclass
+class PairCameras:
+    """What a pair needs for predictions: its time and both cameras (or None)."""
+
+    pair_id: str
+    t_mid: pd.Timestamp
+    cam_left: Camera | None
+    cam_right: Camera | None
+    pointing_left: str
+    pointing_right: str
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def predict_pairs(tles: list[Tle], pairs: list[PairCameras], o_l, o_r, *,
+                  margin_px: float = 150.0, block_pairs: int = 24) -> pd.DataFrame:
+    """Rows of the ``predictions`` artifact for ``pairs`` (see the package docstring)."""
+    cols = get_artifact("predictions").schema.names
+    if not tles or not pairs:
+        return pd.DataFrame(columns=cols)
+    o_l, o_r = np.asarray(o_l, float), np.asarray(o_r, float)
+    names = np.array([t.name.strip() or str(t.satnum) for t in tles], dtype=object)
+    ids = np.array([str(t.satnum) for t in tles], dtype=object)
+    classes = np.array([orbit_class(t) for t in tles], dtype=object)
+    sats = [t.satrec() for t in tles]
+    order = sorted(range(len(pairs)), key=lambda k: pairs[k].t_mid)
+    out = []
+    for b0 in range(0, len(order), max(block_pairs, 1)):
+        block = [pairs[k] for k in order[b0:b0 + block_pairs]]
+        cams = [(p, c) for p in block for c in (p.cam_left, p.cam_right) if c is not None]
+        if not cams:
+            continue
+        times = Time([p.t_mid.to_datetime64() for p in block], scale="utc")
+        t_c = times[0] + (times[-1] - times[0]) / 2
+        half_span = float(max(abs((times - t_c).sec))) + 1.0
+        coarse = propagate_itrs(sats, t_c)
+        X, V = coarse.position_km[:, 0], coarse.velocity_km_s[:, 0]
+        L = X - o_l
+        rng = np.linalg.norm(L, axis=-1)
+        speed = np.linalg.norm(V, axis=-1)
+        near = rng - speed * half_span
+        with np.errstate(divide="ignore", invalid="ignore"):
+            omega = np.where(near > 100.0, 1.5 * speed / near, np.inf) + EARTH_ROTATION_RAD_S
+        u = _unit(L)
+        keep = np.zeros(len(sats), bool)
+        for _, cam in cams:
+            radius = np.hypot(cam.width, cam.height) / 2.0 + margin_px + 50.0
+            radius_rad = radius / cam.focal_px
+            ang = np.arccos(np.clip(u @ cam.boresight, -1.0, 1.0))
+            keep |= np.isfinite(rng) & (ang <= radius_rad + omega * half_span)
+        idx = np.flatnonzero(keep)
+        if not len(idx):
+            continue
+        fine = propagate_itrs([sats[k] for k in idx], times)
+        for ti, p in enumerate(block):
+            Xk = fine.position_km[:, ti]
+            Vk = fine.velocity_km_s[:, ti]
+            good = np.isfinite(Xk[:, 0])
+            if not good.any():
+                continue
+            Xk, Vk, kk = Xk[good], Vk[good], idx[good]
+            lt = np.linalg.norm(Xk - o_l, axis=-1) / C_KM_S
+            X_lt = Xk - Vk * lt[:, None]
+            pix = {}
+            for side, cam, o in (("left", p.cam_left, o_l), ("right", p.cam_right, o_r)):
+                if cam is None:
+                    nan = np.full(len(kk), np.nan)
+                    pix[side] = (nan, nan, np.zeros(len(kk), bool), np.zeros(len(kk), bool))
+                    continue
+                d = apparent_direction_itrs(Xk, Vk, o)
+                x, y, _ = cam.project(d)
+                pix[side] = (x, y, cam.in_image(x, y), cam.in_image(x, y, margin=-margin_px))
+            near_any = pix["left"][3] | pix["right"][3]
+            if not near_any.any():
+                continue
+            s = near_any
+            out.append(pd.DataFrame({
+                "pair_id": p.pair_id, "t_mid": p.t_mid, "object_id": ids[kk[s]],
+                "name": names[kk[s]], "orbit_class": classes[kk[s]],
+                "x_ecef_km": Xk[s, 0], "y_ecef_km": Xk[s, 1], "z_ecef_km": Xk[s, 2],
+                "x_ecef_lt_km": X_lt[s, 0], "y_ecef_lt_km": X_lt[s, 1],
+                "z_ecef_lt_km": X_lt[s, 2],
+                "range_left_km": np.linalg.norm(Xk[s] - o_l, axis=-1),
+                "range_right_km": np.linalg.norm(Xk[s] - o_r, axis=-1),
+                "range_left_lt_km": np.linalg.norm(X_lt[s] - o_l, axis=-1),
+                "x_left_px": pix["left"][0][s], "y_left_px": pix["left"][1][s],
+                "x_right_px": pix["right"][0][s], "y_right_px": pix["right"][1][s],
+                "in_left": pix["left"][2][s], "in_right": pix["right"][2][s],
+                "pointing_left": p.pointing_left, "pointing_right": p.pointing_right}))
+    if not out:
+        return pd.DataFrame(columns=cols)
+    return pd.concat(out, ignore_index=True)[cols]
+
+
+def _camera(row, width, height) -> Camera:
+    R = np.array([[row[f"r{i}{j}"] for j in (1, 2, 3)] for i in (1, 2, 3)], float)
+    return Camera(R, float(row["focal_px"]), width, height, float(row["xc_px"]),
+                  float(row["yc_px"]))
+
+
+@register_stage
+class PredictStage(Stage):
+    """SGP4 predictions for every pair: ECEF, ranges, pixels in both calibrated frames."""
+
+    name = "predict"
+    version = "1"
+    inputs = {
+        "manifest": Connection("night_manifest", "stations, image sizes", prerequisite=True),
+        "tle": Connection("tle", "the night's element sets", prerequisite=True),
+        "pairs": Connection("pairs", "the stereo pairs and their mid-exposure"),
+        "calibrations": Connection("calibrations", "R, f per frame (pixels, in-field flags)",
+                                   optional=True),
+    }
+    outputs = {"predictions": Connection("predictions", "per pair and object near a field")}
+    Config = PredictConfig
+
+    def run_night(self, io) -> None:
+        manifest = io.manifest
+        errors: list = []
+        tles = parse_tles(io.read_one("tle"), source=manifest.tle_file or "tle.txt",
+                          strict=False, errors=errors)
+        for err in errors:
+            io.log.warning("skipped element set: %s", err)
+        pairs = io.read_one("pairs").to_pandas()
+        pairs = pairs[pairs.status == "paired"].sort_values("pair_id")
+        refs = io.refs("calibrations")
+        cals = io.read(refs[0]).to_pandas() if refs else None
+        st_l, st_r = manifest.left, manifest.right
+        o_l = Station(st_l.id, st_l.lat_deg, st_l.lon_deg, st_l.height_m).itrs_km
+        o_r = Station(st_r.id, st_r.lat_deg, st_r.lon_deg, st_r.height_m).itrs_km
+        ok = {}
+        if cals is not None:
+            good = cals[cals.status == "ok"].sort_values("t_mid")
+            ok = {sid: g for sid, g in good.groupby("station")}
+
+        def camera(frame, station, region, t):
+            if cals is None:
+                return None, "none"
+            g = ok.get(station.id)
+            if g is None or g.empty:
+                return None, "none"
+            mine = g[g.frame_id == frame]
+            w, h = station.camera.width_px, station.camera.height_px
+            if len(mine):
+                return _camera(mine.iloc[0], w, h), "calibrated"
+            same = g[g.region == region] if region is not None else g
+            if same.empty:
+                return None, "none"
+            k = int(np.argmin(np.abs((same.t_mid - t).dt.total_seconds().to_numpy())))
+            return _camera(same.iloc[k], w, h), "neighbour"
+
+        items = []
+        for p in pairs.itertuples(index=False):
+            cl, sl = camera(p.left_frame, st_l, p.region, p.t_mid)
+            cr, sr = camera(p.right_frame, st_r, p.region, p.t_mid)
+            items.append(PairCameras(p.pair_id, p.t_mid, cl, cr, sl, sr))
+        table = predict_pairs(tles, items, o_l, o_r, margin_px=self.config.margin_px,
+                              block_pairs=self.config.block_pairs)
+        io.write("predictions", table)

@@ -1,0 +1,333 @@
+"""Stereo correspondence of candidate blobs and their triangulation (paper Sec. 6).
+
+For each left candidate the epipolar line of its centroid in the right image is limited to the
+segment the range gate allows (:func:`geometry.epipolar_segment`); right candidates whose
+centroid lies within ``max_epipolar_px`` (50 px) of that segment are tried. The paper's match
+is the intersection of the epipolar line with the right blob's elongation axis: it is the point
+of the right streak seen at the same instant as the left centroid, whatever pixels the
+detection lost, so a displaced left centroid only moves the point along the track, not in
+range. Where the streak runs nearly along the epipolar line that intersection is
+ill-conditioned; the centroids (both at mid-exposure) are matched instead, whichever of the two
+has the smaller disparity uncertainty. The same is done right to left, and a couple is kept
+only if both directions agree (symmetric check); competing couples are assigned one to one
+(Hungarian assignment on the epipolar residuals).
+
+Beyond the paper, a couple must also pass: the epipolar line actually crosses the right blob
+(within ``max_crossing_px``), the two blobs have compatible orientation and length (the same
+motion seen from two stations a few tens of km apart), and the triangulated range lies in the
+gate seen from both directions.
+
+Uncertainty. The range error is the disparity error along the epipolar line times
+d range / d disparity. For the axis match the disparity error is the perpendicular position
+error of the two axes (blob fit ``sigma_axis_px`` and calibration ``sigma_cal``) over
+sin(theta), theta the angle between axis and epipolar line; for the centroid match it is the
+along-track centroid error (``sigma_centroid_px``; half the length for a blob cut by the image
+edge; plus the motion during the two stations' mid-exposure difference) projected on the
+epipolar line. These effective pixel sigmas go through :func:`geometry.range_sigma_km`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from geometry import epipolar_segment, range_sigma_km, triangulate
+
+__all__ = ["Blobs", "MatchParams", "MatchResult", "match_pair"]
+
+_BIG = 1e9
+
+
+@dataclass(frozen=True)
+class MatchParams:
+    range_min_km: float = 15000.0
+    range_max_km: float = 50000.0
+    max_epipolar_px: float = 50.0
+    max_crossing_px: float = 5.0
+    max_angle_diff_deg: float = 20.0
+    min_length_ratio: float = 0.4
+    min_axis_length_px: float = 6.0
+    sigma_axis_px: float = 0.15
+    sigma_centroid_px: float = 1.0
+    sigma_point_px: float = 0.7
+    max_overlay_px: float = 1.0
+    symmetric_k: float = 5.0
+    symmetric_floor_km: float = 5.0
+    refine: bool = False
+    exptime_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class Blobs:
+    """Candidate blobs of one side: arrays of equal length."""
+
+    blob_id: np.ndarray
+    x: np.ndarray  # centroid used for the epipolar line
+    y: np.ndarray
+    ux: np.ndarray  # unit elongation axis
+    uy: np.ndarray
+    x0: np.ndarray  # axis endpoints
+    y0: np.ndarray
+    x1: np.ndarray
+    y1: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    edge: np.ndarray  # touches the image edge
+
+    @classmethod
+    def from_frame(cls, df, centroid: str = "geometric") -> Blobs:
+        """From rows of the ``candidates`` artifact (one side of one pair)."""
+        if centroid == "weighted":
+            x = np.where(np.isfinite(df.xw_px), df.xw_px, df.x_px).astype(float)
+            y = np.where(np.isfinite(df.yw_px), df.yw_px, df.y_px).astype(float)
+        else:
+            x, y = df.x_px.to_numpy(float), df.y_px.to_numpy(float)
+        a = np.radians(df.angle_deg.to_numpy(float))
+        a = np.where(np.isfinite(a), a, 0.0)
+        return cls(df.blob_id.to_numpy(np.int64), x, y, np.cos(a), np.sin(a),
+                   df.x0_px.to_numpy(float), df.y0_px.to_numpy(float),
+                   df.x1_px.to_numpy(float), df.y1_px.to_numpy(float),
+                   np.nan_to_num(df.length_px.to_numpy(float)),
+                   np.nan_to_num(df.width_px.to_numpy(float), nan=1.0),
+                   df.touches_edge.to_numpy(bool))
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+
+@dataclass
+class MatchResult:
+    """Every couple within the epipolar distance, and which became detections."""
+
+    i: np.ndarray  # left index
+    j: np.ndarray  # right index
+    x_left: np.ndarray
+    y_left: np.ndarray
+    x_right: np.ndarray
+    y_right: np.ndarray
+    epipolar_dist_px: np.ndarray
+    crossing_dist_px: np.ndarray
+    axis_angle_deg: np.ndarray
+    method: np.ndarray  # "axis" | "centroid"
+    range_left_km: np.ndarray
+    range_right_km: np.ndarray
+    range_rl_km: np.ndarray  # the right-to-left match's range, NaN if none
+    position_km: np.ndarray  # (n, 3)
+    sigma_range_km: np.ndarray  # NaN except for detections
+    outcome: np.ndarray  # "detection" or the reason of the rejection
+
+    @property
+    def detections(self) -> np.ndarray:
+        return np.flatnonzero(self.outcome == "detection")
+
+
+class _Directional:
+    """One direction of the search (A = the side whose centroids give epipolar lines)."""
+
+    def __init__(self, A: Blobs, B: Blobs, cam_a, o_a, cam_b, o_b, p: MatchParams,
+                 sig_cal_a: float, sig_cal_b: float, dt_s: float):
+        nA, nB = len(A), len(B)
+        seg = epipolar_segment(cam_a, o_a, A.x, A.y, cam_b, o_b, p.range_min_km,
+                               p.range_max_km)
+        start, end, line = seg.start, seg.end, seg.line  # (nA, 2), (nA, 2), (nA, 3)
+        d = end - start
+        seg_len = np.hypot(d[:, 0], d[:, 1])
+        e = d / np.where(seg_len > 0, seg_len, 1.0)[:, None]
+        # centroid of B to the segment of A
+        rel_x = B.x[None, :] - start[:, 0:1]
+        rel_y = B.y[None, :] - start[:, 1:2]
+        t = np.clip(rel_x * e[:, 0:1] + rel_y * e[:, 1:2], 0.0, seg_len[:, None])
+        seg_dist = np.hypot(rel_x - t * e[:, 0:1], rel_y - t * e[:, 1:2])
+        seg_dist = np.where(np.isfinite(seg_dist), seg_dist, np.inf)
+        a_, b_, c_ = line[:, 0:1], line[:, 1:2], line[:, 2:3]
+        # does the epipolar line cross blob B (its axis segment)?
+        d0 = a_ * B.x0[None, :] + b_ * B.y0[None, :] + c_
+        d1 = a_ * B.x1[None, :] + b_ * B.y1[None, :] + c_
+        dc = a_ * B.x[None, :] + b_ * B.y[None, :] + c_
+        ends_ok = np.isfinite(d0) & np.isfinite(d1)
+        cross = np.where(d0 * d1 <= 0, 0.0, np.minimum(np.abs(d0), np.abs(d1)))
+        cross = np.where(ends_ok, np.minimum(cross, np.abs(dc)), np.abs(dc))
+        # axis of B and the epipolar line
+        sin_t = np.abs(e[:, 0:1] * B.uy[None, :] - e[:, 1:2] * B.ux[None, :])
+        cos_t = np.sqrt(np.clip(1.0 - sin_t**2, 0.0, 1.0))
+        denom = a_ * B.ux[None, :] + b_ * B.uy[None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = -dc / denom  # along B's axis from its centroid
+        xb_axis = B.x[None, :] + s * B.ux[None, :]
+        yb_axis = B.y[None, :] + s * B.uy[None, :]
+        elong_a = (A.length >= p.min_axis_length_px) & (A.length >= 1.5 * A.width)
+        elong_b = (B.length >= p.min_axis_length_px) & (B.length >= 1.5 * B.width)
+        both = elong_a[:, None] & elong_b[None, :]
+        # uncertainties (px): perpendicular to the axes and along them
+        perp_a = np.hypot(p.sigma_axis_px, sig_cal_a)
+        perp_b = np.hypot(p.sigma_axis_px, sig_cal_b)
+        with np.errstate(divide="ignore"):
+            ax_a = np.where(both, perp_a / sin_t, np.inf)
+            ax_b = np.where(both, perp_b / sin_t, np.inf)
+        sigma_axis_disp = np.hypot(ax_a, ax_b)
+        # transferred geometry first (needed by the centroid sigma): A's axis in B's image
+        tx0, ty0, _ = cam_b.project(cam_a.unproject(A.x - A.ux, A.y - A.uy))
+        tx1, ty1, _ = cam_b.project(cam_a.unproject(A.x + A.ux, A.y + A.uy))
+        tdx, tdy = tx1 - tx0, ty1 - ty0
+        scale = np.hypot(tdx, tdy) / 2.0
+        tdx, tdy = tdx / (2.0 * scale), tdy / (2.0 * scale)
+        la = (A.length * np.nan_to_num(scale, nan=1.0))[:, None]
+        lb = B.length[None, :]
+        # a centroid moves along the track when pixels are lost: by half the length for a
+        # blob cut by the image edge, by about half the length difference otherwise
+        loss = 0.5 * np.abs(la - lb)
+        half_a = np.where(A.edge[:, None], la / 2.0, loss)
+        half_b = np.where(B.edge[None, :], lb / 2.0, loss)
+        along_a = np.where(elong_a[:, None], np.hypot(p.sigma_centroid_px, half_a),
+                           p.sigma_point_px)
+        along_b = np.where(elong_b[None, :], np.hypot(p.sigma_centroid_px, half_b),
+                           p.sigma_point_px)
+        pt_a = np.where(elong_a, p.sigma_axis_px, p.sigma_point_px)
+        pt_b = np.where(elong_b, p.sigma_axis_px, p.sigma_point_px)
+        speed = np.maximum(A.length, 0.0) / max(p.exptime_s, 1e-9)  # px/s
+        motion = np.abs(dt_s) * speed[:, None] * cos_t
+        cen_a = np.sqrt((along_a * cos_t) ** 2 + (pt_a[:, None] * sin_t) ** 2
+                        + sig_cal_a**2 + 0.5 * motion**2)
+        cen_b = np.sqrt((along_b * cos_t) ** 2 + (pt_b[None, :] * sin_t) ** 2
+                        + sig_cal_b**2 + 0.5 * motion**2)
+        sigma_cen_disp = np.hypot(cen_a, cen_b)
+        use_axis = both & (sigma_axis_disp < sigma_cen_disp) & np.isfinite(xb_axis)
+        use_axis &= np.abs(s) <= B.length[None, :] / 2.0 + p.max_crossing_px + 3 * ax_b
+        self.xa = np.broadcast_to(A.x[:, None], (nA, nB))
+        self.ya = np.broadcast_to(A.y[:, None], (nA, nB))
+        self.xb = np.where(use_axis, xb_axis, B.x[None, :])
+        self.yb = np.where(use_axis, yb_axis, B.y[None, :])
+        self.sig_a = np.where(use_axis, ax_a, cen_a)
+        self.sig_b = np.where(use_axis, ax_b, cen_b)
+        self.use_axis = use_axis
+        self.seg_dist = seg_dist
+        self.cross = cross
+        self.theta_deg = np.degrees(np.arcsin(np.clip(sin_t, 0, 1)))
+        # shape consistency: orientation (mod 180 deg) and length, A's axis carried into B's
+        # image through the directions (the cameras' rolls, scales and mirroring differ)
+        cos_ab = np.abs(tdx[:, None] * B.ux[None, :] + tdy[:, None] * B.uy[None, :])
+        ang = np.degrees(np.arccos(np.clip(np.nan_to_num(cos_ab, nan=1.0), 0.0, 1.0)))
+        ratio = np.minimum(la, lb) / np.maximum(np.maximum(la, lb), 1e-9)
+        clipped = A.edge[:, None] | B.edge[None, :]
+        short = np.maximum(la, lb) < 2 * p.min_axis_length_px
+        self.shape_ok = ((~both) | (ang <= p.max_angle_diff_deg)) & (
+            clipped | (ratio >= p.min_length_ratio) | short)
+        self.e = e
+        self.elong_a, self.elong_b = elong_a, elong_b
+        self.near = seg_dist <= p.max_epipolar_px
+        self.crosses = cross <= p.max_crossing_px + 3 * np.hypot(sig_cal_a, sig_cal_b)
+
+
+def _sigma_cal(value: float | None) -> float:
+    return float(value) if value is not None and np.isfinite(value) else 0.0
+
+
+def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
+               params: MatchParams | None = None, *, sigma_cal_left_px: float = 0.0,
+               sigma_cal_right_px: float = 0.0, dt_s: float = 0.0) -> MatchResult:
+    """Match the candidates of one pair, triangulate, validate, assign one to one.
+
+    ``sigma_cal_*_px`` are the calibrations' pointing uncertainties; ``dt_s`` the right minus
+    left mid-exposure time. Returns every couple whose right centroid lies within
+    ``max_epipolar_px`` of the left centroid's gated epipolar segment, with its outcome.
+    """
+    p = params or MatchParams()
+    sl, sr = _sigma_cal(sigma_cal_left_px), _sigma_cal(sigma_cal_right_px)
+    nL, nR = len(left), len(right)
+    empty = np.empty(0)
+    if nL == 0 or nR == 0:
+        z = np.empty(0, dtype=np.int64)
+        return MatchResult(z, z, empty, empty, empty, empty, empty, empty, empty,
+                           np.empty(0, dtype=object), empty, empty, empty, np.empty((0, 3)),
+                           empty, np.empty(0, dtype=object))
+    o_l = np.asarray(o_l_km, float)
+    o_r = np.asarray(o_r_km, float)
+    lr = _Directional(left, right, cam_l, o_l, cam_r, o_r, p, sl, sr, dt_s)
+    rl = _Directional(right, left, cam_r, o_r, cam_l, o_l, p, sr, sl, -dt_s)
+    i, j = np.nonzero(lr.near)
+    n = len(i)
+    # left-to-right points, triangulated
+    xl, yl = lr.xa[i, j], lr.ya[i, j]
+    xr, yr = lr.xb[i, j], lr.yb[i, j]
+    tri = triangulate(cam_l, o_l, xl, yl, cam_r, o_r, xr, yr, refine=p.refine)
+    # right-to-left points for the same couples (rl is indexed [right, left])
+    xr2, yr2 = rl.xa[j, i], rl.ya[j, i]
+    xl2, yl2 = rl.xb[j, i], rl.yb[j, i]
+    tri2 = triangulate(cam_l, o_l, xl2, yl2, cam_r, o_r, xr2, yr2, refine=p.refine)
+    rng1, rng2 = tri.range_left_km, tri2.range_left_km
+    in_gate = (rng1 >= p.range_min_km) & (rng1 <= p.range_max_km)
+    in_gate2 = (rng2 >= p.range_min_km) & (rng2 <= p.range_max_km)
+    # rough sigmas for the symmetric check (disparity px -> km, from the segment's scale)
+    sig_disp1 = np.hypot(lr.sig_a[i, j], lr.sig_b[i, j])
+    sig_disp2 = np.hypot(rl.sig_a[j, i], rl.sig_b[j, i])
+    e = lr.e[i]
+    shifted = triangulate(cam_l, o_l, xl, yl, cam_r, o_r, xr + e[:, 0], yr + e[:, 1])
+    km_per_px = np.abs(shifted.range_left_km - tri.range_left_km)
+    tol = p.symmetric_k * np.hypot(sig_disp1, sig_disp2) * km_per_px + p.symmetric_floor_km
+    overlay_ok = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
+                          rng1, p.max_overlay_px + 3 * np.hypot(sl, sr))
+    outcome = np.full(n, "", dtype=object)
+    outcome[:] = "detection"
+    checks = [
+        (~lr.crosses[i, j], "epipolar line misses the right blob"),
+        (~lr.shape_ok[i, j], "orientation or length differ"),
+        (~in_gate, "range out of gate"),
+        (~overlay_ok, "streaks do not overlay at the triangulated range"),
+        (~(rl.near[j, i] & rl.crosses[j, i]), "no right-to-left match"),
+        (~in_gate2, "right-to-left range out of gate"),
+        (~(np.abs(rng1 - rng2) <= tol), "right-to-left range disagrees"),
+    ]
+    for bad, why in reversed(checks):  # the first failed check names the outcome
+        outcome[bad] = why
+    ok = np.flatnonzero(outcome == "detection")
+    if len(ok) > 1:
+        cost = np.full((nL, nR), _BIG)
+        cost[i[ok], j[ok]] = (lr.cross[i[ok], j[ok]] + rl.cross[j[ok], i[ok]]
+                              + 0.01 * (lr.seg_dist[i[ok], j[ok]] + rl.seg_dist[j[ok], i[ok]])
+                              + np.abs(rng1[ok] - rng2[ok]) / np.maximum(tol[ok], 1e-9))
+        rows, cols = linear_sum_assignment(cost)
+        chosen = {(r, c) for r, c in zip(rows, cols, strict=True) if cost[r, c] < _BIG}
+        for k in ok:
+            if (i[k], j[k]) not in chosen:
+                outcome[k] = "outcompeted"
+    sigma = np.full(n, np.nan)
+    det = np.flatnonzero(outcome == "detection")
+    if len(det):
+        sigma[det] = range_sigma_km(
+            cam_l, o_l, xl[det], yl[det], cam_r, o_r, xr[det], yr[det],
+            sigma_left_px=lr.sig_a[i[det], j[det]], sigma_right_px=lr.sig_b[i[det], j[det]],
+            refine=p.refine)
+    method = np.where(lr.use_axis[i, j], "axis", "centroid").astype(object)
+    return MatchResult(i, j, xl, yl, xr, yr, lr.seg_dist[i, j], lr.cross[i, j],
+                       lr.theta_deg[i, j], method, rng1, tri.range_right_km, rng2,
+                       tri.position_km, sigma, outcome)
+
+
+
+def _overlay(A: Blobs, B: Blobs, i, j, elong_a, elong_b, cam_a, o_a, cam_b, o_b, range_km,
+             tol_px):
+    """Do the left streaks i, carried into the right image at the triangulated range, lie on
+    the right streaks j (both ends within ``tol_px`` of the axis, extents overlapping)?"""
+    ok = np.ones(len(i), bool)
+    both = elong_a[i] & elong_b[j] & np.isfinite(range_km)
+    if not both.any():
+        return ok
+    k = np.flatnonzero(both)
+    ii, jj, r = i[k], j[k], range_km[k][:, None]
+    ends = []
+    for xe, ye in ((A.x0[ii], A.y0[ii]), (A.x1[ii], A.y1[ii])):
+        pts = o_a + r * cam_a.unproject(xe, ye)
+        x, y, _ = cam_b.project(pts - o_b)
+        ends.append((x, y))
+    ux, uy = B.ux[jj], B.uy[jj]
+    bx, by = 0.5 * (B.x0[jj] + B.x1[jj]), 0.5 * (B.y0[jj] + B.y1[jj])
+    perp = [np.abs((x - bx) * -uy + (y - by) * ux) for x, y in ends]
+    along = [(x - bx) * ux + (y - by) * uy for x, y in ends]
+    half = 0.5 * np.hypot(B.x1[jj] - B.x0[jj], B.y1[jj] - B.y0[jj])
+    lo, hi = np.minimum(*along), np.maximum(*along)
+    overlap = np.minimum(hi, half) - np.maximum(lo, -half)
+    good = (np.maximum(*perp) <= tol_px) & (overlap >= -tol_px)
+    ok[k] = np.where(np.isfinite(perp[0]) & np.isfinite(perp[1]), good, True)
+    return ok

@@ -1,0 +1,248 @@
+"""The ``triangulate`` stage: per pair, match candidates, triangulate, identify (Sec. 6).
+
+Partitioned by pair. Reads the pairs, the calibrations of both frames, the candidates of both
+sides (and the differencing status of the pair), and, when present, the predictions for
+identification. Writes ``detections`` (DESIGN.md contract), ``triangulation_pairs`` (every
+pair: ranged or not, with the reason) and ``triangulation_matches`` (every couple tried).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from geometry import Camera, Station
+from schemas import get_artifact
+
+from ..base import Connection, Stage, param, register_stage
+from .identify import IdentifyParams, identify
+from .match import Blobs, MatchParams, match_pair
+
+__all__ = ["TriangulateStage", "TriangulateConfig", "camera_from_row", "sigma_calibration_px"]
+
+
+@dataclass(frozen=True)
+class TriangulateConfig:
+    range_min_km: float = param(15000.0, "range gate, nearest (Sec. 6) [km]")
+    range_max_km: float = param(50000.0, "range gate, farthest (Sec. 6) [km]")
+    max_epipolar_px: float = param(50.0, "right centroid to the gated epipolar segment (Sec. 6) "
+                                         "[px]")
+    max_crossing_px: float = param(5.0, "the epipolar line must pass this close to the other "
+                                        "blob's axis segment [px] (+3 calibration sigmas)")
+    max_overlay_px: float = param(1.0, "both ends of the left streak, carried into the right "
+                                       "image at the triangulated range, lie this close to "
+                                       "the right streak's axis [px] (+3 calibration sigmas)")
+    max_angle_diff_deg: float = param(20.0, "largest orientation difference of the two streaks")
+    min_length_ratio: float = param(0.4, "shortest/longest streak length, unless one is cut by "
+                                         "the image edge")
+    min_axis_length_px: float = param(6.0, "shorter blobs have no elongation axis (point match)")
+    sigma_axis_px: float = param(0.15, "1-sigma position of a streak's axis across it [px]")
+    sigma_centroid_px: float = param(1.0, "1-sigma centroid position along a streak [px]")
+    sigma_point_px: float = param(0.7, "1-sigma position of a point-like blob [px]")
+    sigma_cal_floor_px: float = param(0.1, "least pointing uncertainty of a calibration [px]")
+    symmetric_k: float = param(5.0, "left-right and right-left ranges agree within k sigma")
+    symmetric_floor_km: float = param(5.0, "... plus this [km]")
+    refine: bool = param(False, "refine triangulated points on the reprojection error")
+    centroid: str = param("geometric", "'geometric' (x_px: on the axis, midpoint of the "
+                                       "detected part) or 'weighted' (xw_px) centroid")
+    ident_max_arcsec: float = param(300.0, "identification: largest angular distance between "
+                                           "predicted and measured position, in each image")
+    ident_range_frac: float = param(0.15, "identification: loose range gate, fraction of the "
+                                          "predicted range (+5 sigma)")
+
+
+def camera_from_row(row, width: int, height: int) -> Camera:
+    """A Camera from a ``calibrations`` (or ``truth_frames``) row."""
+    R = np.array([[row[f"r{i}{j}"] for j in (1, 2, 3)] for i in (1, 2, 3)], float)
+    return Camera(R, float(row["focal_px"]), width, height, float(row["xc_px"]),
+                  float(row["yc_px"]))
+
+
+def sigma_calibration_px(row, floor: float) -> float:
+    """Pointing uncertainty of a calibrated frame: star residual rms / sqrt(stars - 3)."""
+    rms = row.get("rms_px", np.nan)
+    used = row.get("stars_used", 0)
+    if rms is None or not np.isfinite(rms) or used is None or used <= 0:
+        return float(floor)
+    return float(max(floor, rms / np.sqrt(max(int(used) - 3, 1))))
+
+
+_CACHE: dict[tuple, pd.DataFrame] = {}
+
+
+def _table(io, connection: str) -> pd.DataFrame | None:
+    """The night's table of an input (None if absent), cached by path, size and mtime."""
+    refs = io.refs(connection)
+    if not refs:
+        return None
+    path = refs[0].path
+    st = os.stat(path)
+    key = (str(path), st.st_size, st.st_mtime_ns)
+    if key not in _CACHE:
+        if len(_CACHE) > 16:
+            _CACHE.clear()
+        _CACHE[key] = io.read(refs[0]).to_pandas()
+    return _CACHE[key]
+
+
+def _empty(artifact: str) -> pd.DataFrame:
+    return pd.DataFrame(columns=get_artifact(artifact).schema.names)
+
+
+@register_stage
+class TriangulateStage(Stage):
+    """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
+
+    name = "triangulate"
+    version = "1"
+    inputs = {
+        "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
+        "pairs": Connection("pairs", "the stereo pairs"),
+        "calibrations": Connection("calibrations", "R, f, principal point per frame",
+                                   optional=True),
+        "candidates": Connection("candidates", "candidate blobs of both sides", optional=True),
+        "difference_pairs": Connection("difference_pairs", "differencing status per pair",
+                                       optional=True),
+        "predictions": Connection("predictions", "predicted positions, for identification",
+                                  optional=True),
+    }
+    outputs = {
+        "detections": Connection("detections", "validated stereo detections"),
+        "pairs_status": Connection("triangulation_pairs", "per pair: ranged or why not"),
+        "matches": Connection("triangulation_matches", "every couple tried, with its outcome"),
+    }
+    Config = TriangulateConfig
+
+    def match_params(self, exptime_s: float = 5.0) -> MatchParams:
+        c = self.config
+        return MatchParams(
+            range_min_km=c.range_min_km, range_max_km=c.range_max_km,
+            max_epipolar_px=c.max_epipolar_px, max_crossing_px=c.max_crossing_px,
+            max_overlay_px=c.max_overlay_px, max_angle_diff_deg=c.max_angle_diff_deg,
+            min_length_ratio=c.min_length_ratio,
+            min_axis_length_px=c.min_axis_length_px, sigma_axis_px=c.sigma_axis_px,
+            sigma_centroid_px=c.sigma_centroid_px, sigma_point_px=c.sigma_point_px,
+            symmetric_k=c.symmetric_k, symmetric_floor_km=c.symmetric_floor_km,
+            refine=c.refine, exptime_s=exptime_s)
+
+    def units(self, io) -> list[str]:
+        pairs = _table(io, "pairs")
+        return sorted(pairs.pair_id[pairs.status == "paired"].tolist())
+
+    def run_unit(self, io, unit: str) -> dict[str, Any]:
+        c = self.config
+        manifest = io.manifest
+        pairs = _table(io, "pairs")
+        pair = pairs[pairs.pair_id == unit].iloc[0]
+        status = {"pair_id": unit, "region": pair.region, "t_mid": pair.t_mid,
+                  "left_frame": pair.left_frame, "right_frame": pair.right_frame,
+                  "status": "ok", "reason": None, "n_left": 0, "n_right": 0, "n_matches": 0,
+                  "n_detections": 0, "sigma_cal_left_px": np.nan,
+                  "sigma_cal_right_px": np.nan}
+        out = {"detections": _empty("detections"),
+               "pairs_status": pd.DataFrame([status]),
+               "matches": _empty("triangulation_matches")}
+
+        def not_ranged(reason: str) -> dict[str, Any]:
+            status.update(status="not_ranged", reason=reason)
+            out["pairs_status"] = pd.DataFrame([status])
+            return out
+
+        cals = _table(io, "calibrations")
+        if cals is None:
+            return not_ranged("no calibrations for this night (run the calibration stage)")
+        sides = {}
+        for side, frame, st in (("left", pair.left_frame, manifest.left),
+                                ("right", pair.right_frame, manifest.right)):
+            rows = cals[(cals.frame_id == frame) & (cals.station == st.id)]
+            if rows.empty:
+                return not_ranged(f"no calibration of the {side} frame {frame}")
+            row = rows.iloc[0]
+            if row.status != "ok":
+                why = f": {row.reason}" if isinstance(row.reason, str) and row.reason else ""
+                return not_ranged(f"calibration failed on the {side} frame {frame} "
+                                  f"({row.status}{why})")
+            sides[side] = (row, st)
+        (row_l, st_l), (row_r, st_r) = sides["left"], sides["right"]
+        cam_l = camera_from_row(row_l, st_l.camera.width_px, st_l.camera.height_px)
+        cam_r = camera_from_row(row_r, st_r.camera.width_px, st_r.camera.height_px)
+        o_l = Station(st_l.id, st_l.lat_deg, st_l.lon_deg, st_l.height_m).itrs_km
+        o_r = Station(st_r.id, st_r.lat_deg, st_r.lon_deg, st_r.height_m).itrs_km
+        sig_l = sigma_calibration_px(row_l, c.sigma_cal_floor_px)
+        sig_r = sigma_calibration_px(row_r, c.sigma_cal_floor_px)
+        status.update(sigma_cal_left_px=sig_l, sigma_cal_right_px=sig_r)
+        diff = _table(io, "difference_pairs")
+        if diff is not None:
+            d = diff[diff.pair_id == unit]
+            if len(d) and d.iloc[0].status != "ok":
+                why = d.iloc[0].reason
+                return not_ranged(f"differencing failed ({d.iloc[0].status}"
+                                  + (f": {why}" if isinstance(why, str) and why else "") + ")")
+        cand = _table(io, "candidates")
+        if cand is None:
+            return not_ranged("no candidates for this night (run the differencing stage)")
+        mine = cand[cand.pair_id == unit]
+        left = Blobs.from_frame(mine[mine.side == "left"].sort_values("blob_id"), c.centroid)
+        right = Blobs.from_frame(mine[mine.side == "right"].sort_values("blob_id"), c.centroid)
+        status.update(n_left=len(left), n_right=len(right))
+        exptime = next((s.exptime_s for s in manifest.schedule if s.region == pair.region), 5.0)
+        dt = float(pair.dt_s) if np.isfinite(pair.dt_s) else 0.0
+        res = match_pair(left, right, cam_l, o_l, cam_r, o_r, self.match_params(exptime),
+                         sigma_cal_left_px=sig_l, sigma_cal_right_px=sig_r, dt_s=dt)
+        det = res.detections
+        status.update(n_matches=len(res.i), n_detections=len(det))
+        ids = np.full(len(res.i), None, dtype=object)
+        dl = np.full(len(res.i), np.nan)
+        dr, de = dl.copy(), dl.copy()
+        preds = _table(io, "predictions")
+        if preds is not None and len(det):
+            pp = preds[preds.pair_id == unit]
+            got = identify(res.x_left[det], res.y_left[det], res.x_right[det],
+                           res.y_right[det], res.range_left_km[det], res.sigma_range_km[det],
+                           pp, cam_l.focal_px, cam_r.focal_px,
+                           IdentifyParams(c.ident_max_arcsec, c.ident_range_frac))
+            ids[det], dl[det], dr[det], de[det] = got
+        out["matches"] = pd.DataFrame({
+            "pair_id": unit, "left_blob": left.blob_id[res.i].astype(np.int32),
+            "right_blob": right.blob_id[res.j].astype(np.int32),
+            "x_left": res.x_left, "y_left": res.y_left, "x_right": res.x_right,
+            "y_right": res.y_right, "epipolar_dist_px": res.epipolar_dist_px,
+            "crossing_dist_px": res.crossing_dist_px, "axis_angle_deg": res.axis_angle_deg,
+            "method": res.method, "range_left_km": res.range_left_km,
+            "range_rl_km": res.range_rl_km, "sigma_range_km": res.sigma_range_km,
+            "outcome": res.outcome, "object_id": ids, "ident_left_arcsec": dl,
+            "ident_right_arcsec": dr, "ident_range_err_km": de})
+        if len(det):
+            pos = res.position_km[det]
+            out["detections"] = pd.DataFrame({
+                "night": io.night, "pair_id": unit, "t_mid": pair.t_mid,
+                "left_frame": pair.left_frame, "right_frame": pair.right_frame,
+                "x_left": res.x_left[det], "y_left": res.y_left[det],
+                "x_right": res.x_right[det], "y_right": res.y_right[det],
+                "x_ecef_km": pos[:, 0], "y_ecef_km": pos[:, 1], "z_ecef_km": pos[:, 2],
+                "range_left_km": res.range_left_km[det],
+                "range_right_km": res.range_right_km[det],
+                "epipolar_dist_px": res.epipolar_dist_px[det],
+                "sigma_range_km": res.sigma_range_km[det], "object_id": ids[det]})
+        return out
+
+    def merge(self, io, results) -> None:
+        pairs = _table(io, "pairs")
+        done = {u for u, _ in results}
+        extra = []
+        for row in pairs.itertuples(index=False):
+            if row.pair_id in done:
+                continue
+            extra.append({"pair_id": row.pair_id, "region": row.region, "t_mid": row.t_mid,
+                          "left_frame": row.left_frame, "right_frame": row.right_frame,
+                          "status": "not_ranged",
+                          "reason": f"{row.status}: {row.reason}" if row.reason else row.status,
+                          "n_left": 0, "n_right": 0, "n_matches": 0, "n_detections": 0,
+                          "sigma_cal_left_px": np.nan, "sigma_cal_right_px": np.nan})
+        if extra:
+            results = list(results) + [("~unpaired", {"pairs_status": pd.DataFrame(extra)})]
+        super().merge(io, results)

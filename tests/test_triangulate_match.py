@@ -1,0 +1,206 @@
+"""Stereo correspondence and triangulation on synthetic streaks (paper Sec. 6)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from geometry import Camera, rotation_look_at
+from stages.triangulate import Blobs, MatchParams, identify, match_pair
+
+
+def _blobs(segments, edge=None):
+    """Blobs from ((x0, y0), (x1, y1)) segments: centroid = midpoint, axis from the ends."""
+    seg = np.asarray(segments, float).reshape(-1, 2, 2)
+    p0, p1 = seg[:, 0], seg[:, 1]
+    d = p1 - p0
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d / np.where(length > 0, length, 1)[:, None]
+    u[length == 0] = [1.0, 0.0]
+    c = 0.5 * (p0 + p1)
+    n = len(seg)
+    return Blobs(np.arange(n), c[:, 0], c[:, 1], u[:, 0], u[:, 1], p0[:, 0], p0[:, 1],
+                 p1[:, 0], p1[:, 1], length, np.full(n, 2.5),
+                 np.zeros(n, bool) if edge is None else np.asarray(edge, bool))
+
+
+def _streak(rig, X, V, exptime=5.0):
+    """Left and right image segments of an object at X (km) moving at V (km/s)."""
+    ends = [X - V * exptime / 2, X + V * exptime / 2]
+    out = []
+    for cam, o in ((rig["cam_l"], rig["o_l"]), (rig["cam_r"], rig["o_r"])):
+        pts = [cam.project_points(e, o)[:2] for e in ends]
+        out.append(((float(pts[0][0]), float(pts[0][1])), (float(pts[1][0]), float(pts[1][1]))))
+    return out
+
+
+def _rig_velocity(rig, angle_deg, speed=3.0):
+    """A velocity perpendicular to the line of sight, at an angle in the left image."""
+    cam = rig["cam_l"]
+    a = np.radians(angle_deg)
+    return speed * (np.cos(a) * cam.R[0] + np.sin(a) * cam.R[1])
+
+
+def test_a_streak_is_matched_on_its_axis_and_ranged(paper_stereo_rig):
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    res = match_pair(_blobs([(l0, l1)]), _blobs([(r0, r1)]), rig["cam_l"], rig["o_l"],
+                     rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["detection"]
+    assert res.method[0] == "axis"
+    assert abs(res.range_left_km[0] - np.linalg.norm(X - rig["o_l"])) < 0.5
+    assert np.linalg.norm(res.position_km[0] - X) < 1.0
+    assert 0 < res.sigma_range_km[0] < 100
+
+
+def test_a_displaced_left_centroid_moves_the_point_along_the_track_not_in_range(
+        paper_stereo_rig):
+    """The paper's reason for the axis intersection: lost pixels shift the centroid."""
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    l0 = np.asarray(l0)
+    l1 = np.asarray(l1)
+    cut = l0 + 0.3 * (l1 - l0)  # a star's mask ate 30 % of the left streak
+    res = match_pair(_blobs([(cut, l1)]), _blobs([(r0, r1)]), rig["cam_l"], rig["o_l"],
+                     rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["detection"]
+    assert abs(res.range_left_km[0] - np.linalg.norm(X - rig["o_l"])) < 2.0
+
+
+def test_streak_along_the_epipolar_line_uses_the_centroids(paper_stereo_rig):
+    rig = paper_stereo_rig
+    X = rig["target"]
+    # direction of the epipolar line in the left image: the baseline's image motion
+    cam = rig["cam_l"]
+    near = cam.project_points(X + 1e-3 * (rig["o_r"] - rig["o_l"]), rig["o_l"])
+    here = cam.project_points(X, rig["o_l"])
+    ang = float(np.degrees(np.arctan2(near[1] - here[1], near[0] - here[0])))
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, float(ang) + 1.0))
+    res = match_pair(_blobs([(l0, l1)]), _blobs([(r0, r1)]), rig["cam_l"], rig["o_l"],
+                     rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["detection"]
+    assert res.method[0] == "centroid"
+    assert res.axis_angle_deg[0] < 3
+    assert abs(res.range_left_km[0] - np.linalg.norm(X - rig["o_l"])) < 0.5 + \
+        2 * res.sigma_range_km[0]
+
+
+def test_false_candidates_out_of_gate_and_at_infinity_are_rejected(paper_stereo_rig):
+    rig = paper_stereo_rig
+    X = rig["target"]
+    V = _rig_velocity(rig, 30.0)
+    o_l = rig["o_l"]
+    u = (X - o_l) / np.linalg.norm(X - o_l)
+    segs = [_streak(rig, X, V)]
+    for dist in (8000.0, 90000.0, 1e9):  # a real object too near, too far, and a star
+        segs.append(_streak(rig, o_l + dist * u + np.array([60.0, -40.0, 20.0]) * dist / 2e4,
+                            V * dist / 2e4))
+    left = _blobs([s[0] for s in segs])
+    right = _blobs([s[1] for s in segs])
+    res = match_pair(left, right, rig["cam_l"], o_l, rig["cam_r"], rig["o_r"])
+    det = res.detections
+    assert len(det) == 1 and res.i[det[0]] == 0 and res.j[det[0]] == 0
+
+
+def test_colocated_geo_streaks_are_assigned_one_to_one(paper_feleacu, paper_marisel):
+    """Several GEO satellites within a few tens of px: every one matched to itself."""
+    o_l, o_r = paper_feleacu.itrs_km, paper_marisel.itrs_km
+    lon = np.radians(23.0)
+    geo = 42164.0 * np.array([np.cos(lon), np.sin(lon), 0.0])
+    cam_l = Camera(rotation_look_at(geo - o_l, [0, 0, 1.0]), 79772.22, 2352, 1568)
+    cam_r = Camera(rotation_look_at(geo - o_r, [0, 0, 1.0], np.radians(3)), 79839.6, 2352, 1568)
+    east = np.array([-np.sin(lon), np.cos(lon), 0.0])
+    rig = {"cam_l": cam_l, "cam_r": cam_r, "o_l": o_l, "o_r": o_r}
+    v = 2.6 * east  # km/s: a star-tracking mount sees GEO objects drift ~15"/s, all alike
+    segs = [_streak(rig, geo + off, v) for off in
+            (np.zeros(3), np.array([0, 0, 8.0]), np.array([0, 0, -7.0]), 6.0 * east)]
+    left = _blobs([s[0] for s in segs])
+    right = _blobs([s[1] for s in segs])
+    res = match_pair(left, right, cam_l, o_l, cam_r, o_r)
+    det = res.detections
+    assert sorted(zip(res.i[det], res.j[det], strict=True)) == [(k, k) for k in range(4)]
+    assert np.all(np.abs(res.range_left_km[det] - np.linalg.norm(geo - o_l)) < 60)
+
+
+def test_no_candidates_on_one_side(paper_stereo_rig):
+    rig = paper_stereo_rig
+    res = match_pair(_blobs(np.zeros((0, 2, 2))), _blobs([((0, 0), (10, 10))]), rig["cam_l"],
+                     rig["o_l"], rig["cam_r"], rig["o_r"])
+    assert len(res.i) == 0 and len(res.detections) == 0
+
+
+def test_sigma_is_honest_under_pixel_noise(paper_stereo_rig):
+    """|error| <= 2 sigma for >= 90 % of noisy matches when the noise is what sigma assumes."""
+    rig = paper_stereo_rig
+    rng = np.random.default_rng(3)
+    X0 = rig["target"]
+    p = MatchParams(sigma_axis_px=0.15, sigma_centroid_px=1.0)
+    z = []
+    for _ in range(200):
+        X = X0 + rng.normal(0, 30.0, 3)
+        (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, rng.uniform(0, 180)))
+        segs = []
+        for a, b in ((l0, l1), (r0, r1)):
+            a, b = np.asarray(a), np.asarray(b)
+            u = (b - a) / np.linalg.norm(b - a)
+            nrm = np.array([-u[1], u[0]])
+            shift = rng.normal(0, 0.15) * nrm
+            segs.append((a + shift + rng.normal(0, 0.5) * u, b + shift + rng.normal(0, 0.5) * u))
+        res = match_pair(_blobs([segs[0]]), _blobs([segs[1]]), rig["cam_l"], rig["o_l"],
+                         rig["cam_r"], rig["o_r"], p)
+        if len(res.detections):
+            k = res.detections[0]
+            z.append((res.range_left_km[k] - np.linalg.norm(X - rig["o_l"]))
+                     / res.sigma_range_km[k])
+    z = np.abs(np.array(z))
+    assert len(z) >= 190
+    assert np.mean(z <= 2) >= 0.9
+    assert np.mean(z <= 1) <= 0.99  # and not grossly inflated
+
+
+def test_identify_by_direction_with_a_loose_range_gate():
+    import pandas as pd
+
+    pred = pd.DataFrame({"object_id": ["a", "b"], "x_left_px": [100.0, 130.0],
+                         "y_left_px": [100.0, 100.0], "x_right_px": [300.0, 330.0],
+                         "y_right_px": [50.0, 50.0], "range_left_lt_km": [20000.0, 20000.0]})
+    ids, dl, dr, de = identify(np.array([128.0, 101.0, 500.0]), np.array([101.0, 99.0, 500.0]),
+                               np.array([331.0, 299.0, 700.0]), np.array([50.0, 51.0, 700.0]),
+                               np.array([20100.0, 19800.0, 20000.0]),
+                               np.array([50.0, 50.0, 50.0]), pred, 79800.0, 79800.0)
+    assert list(ids) == ["b", "a", None]
+    assert dl[0] < 10 and np.isnan(dl[2])
+    far = identify(np.array([100.0]), np.array([100.0]), np.array([300.0]), np.array([50.0]),
+                   np.array([40000.0]), np.array([50.0]), pred, 79800.0, 79800.0)[0]
+    assert list(far) == [None]  # right direction, impossible range
+
+
+@pytest.mark.bench
+def test_bench_correspondence_and_triangulation_per_pair(paper_stereo_rig):
+    """correspondence + triangulation <= 5 ms per pair (2 streaks + 8 false blobs a side)."""
+    rig = paper_stereo_rig
+    rng = np.random.default_rng(0)
+    pairs = []
+    for _ in range(50):
+        segs = [_streak(rig, rig["target"] + rng.normal(0, 50, 3), _rig_velocity(
+            rig, rng.uniform(0, 180))) for _ in range(2)]
+        left = [s[0] for s in segs]
+        right = [s[1] for s in segs]
+        for side in (left, right):
+            for _ in range(8):
+                c = rng.uniform([0, 0], [2352, 1568])
+                d = rng.uniform(1, 15) * np.array([1.0, rng.uniform(-1, 1)])
+                side.append((tuple(c - d), tuple(c + d)))
+        pairs.append((_blobs(left), _blobs(right)))
+    match_pair(*pairs[0], rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
+    t0 = time.perf_counter()
+    for left, right in pairs:
+        match_pair(left, right, rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
+    ms = (time.perf_counter() - t0) / len(pairs) * 1e3
+    print(f"\ncorrespondence + triangulation: {ms:.2f} ms per pair "
+          f"(10 candidates a side; acceptance <= 5 ms)")
+    assert ms <= 5.0
