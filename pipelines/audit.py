@@ -14,7 +14,7 @@ from schemas.errors import ContractError
 from stages.base import STAGES
 
 from . import provenance as prov
-from .runner import input_records, run_stage
+from .runner import external_changes, input_records, run_stage
 
 __all__ = ["OutputVerdict", "StageAudit", "audit_night", "describe_difference"]
 
@@ -127,6 +127,8 @@ def audit_night(archive: Archive, night: str, stage: str | None = None) -> list[
                                 f"{now_commit[:12]}")
         if input_records(cls, archive, night) != record.get("inputs"):
             result.notes.append("inputs changed since the record")
+        for path in external_changes(record, archive):
+            result.notes.append(f"file {path} changed since the record")
         stage_obj = cls(cls.config_from(record.get("params", {})))
         with tempfile.TemporaryDirectory(prefix=f"skyrange-audit-{name}-") as tmp:
             scratch = Archive(tmp)

@@ -18,7 +18,7 @@ import shutil
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from pathlib import PurePosixPath
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from schemas import (
@@ -129,6 +129,7 @@ class ArchiveIO(StageIO):
         self.night = night
         self.log = logging.getLogger(f"skyrange.stage.{stage.name}")
         self.written: list[DataRef] = []
+        self.external: dict[str, dict] = {}
         self._manifest: NightManifest | None = None
 
     def _conn(self, kind: str, key: str):
@@ -147,6 +148,10 @@ class ArchiveIO(StageIO):
             raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
                                 "not declare as an input")
         return read_artifact(ref.artifact, ref.path)
+
+    def depend(self, path: Any) -> None:
+        record = external_record(self.archive, Path(path))
+        self.external[record["path"]] = record
 
     def read_header(self, ref: DataRef) -> Any:
         if get_artifact(ref.artifact).storage != "fits":
@@ -191,7 +196,31 @@ def _is_current(record: dict | None, stage: Stage, params: dict, inputs: list[di
         path = archive.root / out["path"]
         if not path.is_file() or sha256_file(path) != out["sha256"]:
             return False, f"output {out['path']} missing or changed"
+    changed = external_changes(record, archive)
+    if changed:
+        return False, f"file {changed[0]} changed"
     return True, "up to date"
+
+
+def external_record(archive: Archive, path: Path) -> dict:
+    """A file outside the declared artifacts: path (relative to the root when inside), hash."""
+    resolved = path.resolve()
+    try:
+        shown = resolved.relative_to(archive.root.resolve()).as_posix()
+    except ValueError:
+        shown = str(resolved)
+    return {"path": shown, "sha256": sha256_file(resolved), "size": resolved.stat().st_size}
+
+
+def external_changes(record: dict, archive: Archive) -> list[str]:
+    """The recorded external files that are gone or no longer have their recorded hash."""
+    changed = []
+    for ext in record.get("external_inputs", []):
+        path = Path(ext["path"])
+        path = path if path.is_absolute() else archive.root / path
+        if not path.is_file() or sha256_file(path) != ext["sha256"]:
+            changed.append(ext["path"])
+    return changed
 
 
 def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False,
@@ -234,6 +263,7 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
         prov.write_record(rec_path, {
             "format": prov.RECORD_FORMAT, "stage": stage.name, "stage_version": stage.version,
             "night": night, "params": params, "inputs": inputs,
+            "external_inputs": [io.external[k] for k in sorted(io.external)],
             "outputs": sorted((prov.file_record(target.root, r.artifact, r.id, r.path)
                                for r in written), key=lambda r: (r["artifact"], r["path"])),
             "git": prov.git_state(), "packages": prov.package_versions(), "host": prov.host(),
@@ -266,6 +296,10 @@ class _ReadOnlyIO(ArchiveIO):
     def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
         raise ContractError(f"stage {self.stage.name}: run_unit must return its results, "
                             "not write them (merge writes the outputs)")
+
+    def depend(self, path: Any) -> None:
+        raise ContractError(f"stage {self.stage.name}: declare extra files in units() or "
+                            "merge(), which run in the driver, not in run_unit")
 
 
 def _run_unit(stage: Stage, root: str, night: str, unit: str) -> tuple[str, Any]:

@@ -73,6 +73,11 @@ class StageIO(ABC):
         """Read one input instance (validated against its schema)."""
 
     @abstractmethod
+    def depend(self, path: Any) -> None:
+        """Record a file the stage read that is not a declared artifact (e.g. a catalog file
+        named in the manifest): its hash goes into provenance, and a change re-runs the stage."""
+
+    @abstractmethod
     def read_header(self, ref: DataRef) -> Any:
         """Read only the validated header of a raw frame (no pixels decompressed)."""
 

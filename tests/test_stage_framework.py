@@ -166,3 +166,22 @@ def test_writing_an_undeclared_output_is_refused(archive, monkeypatch):
     monkeypatch.setattr(ToyStage, "run_night", sneaky)
     with pytest.raises(ContractError, match="'pairs' is not one of its declared outputs"):
         run_stage(ToyStage(), archive, NIGHT)
+
+
+def test_a_file_the_stage_depends_on_reruns_it_when_it_changes(archive, monkeypatch):
+    extra = archive.night_dir(NIGHT) / "extra.txt"
+    extra.write_text("v1")
+    original = ToyStage.run_night
+
+    def with_extra(self, io):
+        io.depend(extra)
+        original(self, io)
+
+    monkeypatch.setattr(ToyStage, "run_night", with_extra)
+    run_stage(ToyStage(), archive, NIGHT)
+    record = json.loads(archive.provenance_path(NIGHT, "toy").read_text())
+    assert [e["path"] for e in record["external_inputs"]] == [f"{NIGHT}/extra.txt"]
+    assert run_stage(ToyStage(), archive, NIGHT).status == "skipped"
+    extra.write_text("v2")
+    result = run_stage(ToyStage(), archive, NIGHT)
+    assert result.status == "ran" and ToyStage.calls == 2

@@ -381,10 +381,9 @@ class CatalogStage(Stage):
         default = io.refs("catalog")
         if manifest.catalog_file:
             path = night_dir / manifest.catalog_file
-            if not default or Path(default[0].path).resolve() != path.resolve():
-                io.log.warning("catalog file %s (night.toml catalog_file) is not the night's "
-                               "star_catalog artifact: its sha256 is recorded in the regions "
-                               "table, but the runner does not see it change", path)
+            is_artifact = bool(default) and Path(default[0].path).resolve() == path.resolve()
+            if not is_artifact and path.is_file():
+                io.depend(path)  # not an artifact: provenance tracks it by hash
         elif default:
             path = Path(default[0].path)
         else:
