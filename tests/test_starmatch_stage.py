@@ -238,3 +238,12 @@ def test_reference_directions_are_apparent_places(night):
     x = r.xc_px + r.focal_px * c[:, 0] / c[:, 2]
     assert np.max(np.abs(x - m.x_px.to_numpy())) < 0.5
     assert isinstance(pd.Timestamp(r.t_mid), pd.Timestamp)
+
+
+def test_the_papers_eq14_solver_is_an_option_whose_r_does_not_verify(night):
+    # nine free entries fit the stars, but on a 1.7 deg field they are ill-conditioned: the
+    # nearest rotation to them misses the stars by tens of px, so the frame is not accepted
+    archive, n, _, _ = night
+    image, header = _frame(archive, n, "feleacu-00003")
+    res = calibrate_frame(image, header, _stars(archive, n), MatchSettings(solver="eq14"))
+    assert res.row["status"] == "no match" and np.isnan(res.row["r11"])

@@ -21,6 +21,7 @@ from stages.starmatch.project import nominal_camera, predict_pixels, tangent_pla
 from stages.starmatch.refine import refine_paper, refine_stars
 from stages.starmatch.rotation import (
     gauss_newton_eq14,
+    nearest_rotation,
     pixel_rays,
     reproject,
     solve_rotation,
@@ -97,6 +98,9 @@ def test_papers_eq14_fits_nine_entries_that_are_not_a_rotation():
     proj = u @ M.T
     px = cam.xc + cam.focal_px * proj[:, 0] / proj[:, 2]
     assert np.sqrt(np.mean((px - xy[:, 0]) ** 2)) < 1.0  # but it reprojects the stars
+    # and its nearest rotation does not: the free entries trade off on a narrow field
+    polar = reproject(nearest_rotation(M), u, cam.focal_px, cam.xc, cam.yc)
+    assert np.sqrt(np.mean(np.sum((polar - xy) ** 2, axis=1))) > 2.0
 
 
 # --- refinement -----------------------------------------------------------------------------

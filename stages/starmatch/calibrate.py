@@ -38,8 +38,8 @@ from .rotation import MIRROR, reproject, solve_rotation
 from .search import Pyramid, SearchSpace, coarse_factor, search
 from .wcs import WCS_COLUMNS, fit_tan_wcs
 
-__all__ = ["ReferenceStars", "MatchSettings", "FrameState", "FrameResult", "calibrate_frame",
-           "calibrate_run", "split_runs", "CALIBRATION_COLUMNS", "MATCH_COLUMNS"]
+__all__ = ["ReferenceStars", "MatchSettings", "FrameState", "FrameResult", "SkyCache",
+           "calibrate_frame", "calibrate_run", "split_runs", "CALIBRATION_COLUMNS", "MATCH_COLUMNS"]
 
 OUTLIER, CROWDED = "outlier", "crowded"
 _R_COLS = [f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
@@ -173,15 +173,16 @@ class _Verified:
     score: float = float("nan")
 
 
-def _mean_contrast(pyr: Pyramid, xy: np.ndarray) -> float:
-    """Eq. 11 per star: the mean log contrast L at the (rounded) positions."""
-    L = pyr[1]
-    ix, iy = np.rint(xy[:, 0]).astype(np.int64), np.rint(xy[:, 1]).astype(np.int64)
+def _mean_contrast(pyr: Pyramid, xy: np.ndarray, k: int) -> float:
+    """Eq. 11 per star: the mean log contrast L at the (rounded) positions, at level k."""
+    L = pyr[k]
+    lx, ly = (xy[:, 0] - (k - 1) / 2) / k, (xy[:, 1] - (k - 1) / 2) / k
+    ix, iy = np.rint(lx).astype(np.int64), np.rint(ly).astype(np.int64)
     ok = (ix >= 0) & (ix < L.shape[1]) & (iy >= 0) & (iy < L.shape[0])
     return float(L[iy[ok], ix[ok]].mean()) if ok.any() else 0.0
 
 
-def _verify(image, pyr, u, xy_placed, mirrored, f, xc, yc, noise,
+def _verify(image, pyr, k_score, u, xy_placed, mirrored, f, xc, yc, noise,
             s: MatchSettings) -> _Verified:
     """Refine at a placement, solve R, re-predict, refine again, solve; accept or not."""
     H, W = image.shape
@@ -228,7 +229,7 @@ def _verify(image, pyr, u, xy_placed, mirrored, f, xc, yc, noise,
     resid = np.where(good, np.hypot(*(xy_fit - meas.xy).T), np.nan)
     n_used, n_matched = int(used.sum()), int(good.sum())
     rms = fit.rms_px
-    score = _mean_contrast(pyr, xy_fit)
+    score = _mean_contrast(pyr, xy_fit, k_score)
     v = _Verified(False, "", R, f, rms, n_pred, n_matched, n_used, idx, xy_placed[idx],
                   np.where(good[:, None], meas.xy, np.nan), xy_fit, resid, meas.peak,
                   meas.background, flag, used, score)
@@ -246,11 +247,13 @@ def _verify(image, pyr, u, xy_placed, mirrored, f, xc, yc, noise,
 
 
 def _factor_chain(width: int, height: int) -> tuple[int, ...]:
+    """Pyramid levels, coarsest first: k0, k0/4, ... down to 2 for frames whose coarsest
+    level is 8 or more (the refinement window and the re-fit absorb +/- 2 px), else to 1."""
     k0 = coarse_factor(width, height)
+    last = 2 if k0 >= 8 else 1
     chain = [k0]
-    while chain[-1] > 1:
-        nxt = chain[-1] // 4
-        chain.append(nxt if nxt > 1 else 1)
+    while chain[-1] > last:
+        chain.append(max(chain[-1] // 4, last))
     return tuple(chain)
 
 
@@ -261,9 +264,42 @@ def _pick_search_stars(pts, mags, centre, reach, n_max):
     return order[:n_max]
 
 
+class SkyCache:
+    """Apparent star directions and the nominal camera of a run, carried between frames.
+
+    Recomputed rigorously (astropy) when more than ``max_age_s`` from the last computation or
+    when the pointing guess changes; in between, rotated with the Earth (ITRS turns under the
+    sky at the ERA rate). Over 60 s the neglected change (aberration, precession-nutation,
+    polar motion) is under 0.002 arcsec.
+    """
+
+    def __init__(self, max_age_s: float = 60.0):
+        self.max_age_s = max_age_s
+        self.key = None
+
+    def get(self, header, stars: ReferenceStars, width: int, height: int):
+        t = header.t_mid
+        key = (id(stars), header.ra_deg, header.dec_deg, header.focal_px, header.lat_deg,
+               header.lon_deg, header.height_m, width, height)
+        if self.key == key:
+            dt = float((t - self.t).to_value("s"))
+            if abs(dt) <= self.max_age_s:
+                rot = _rz(EARTH_ROTATION_RAD_S * dt)  # ITRS(t) = rz(-w dt) ITRS(t0) for stars
+                u = self.u @ rot  # rows: (rz(-w dt) u0)^T = u0^T rz(w dt)
+                nominal = Camera(self.nominal.R @ rot, self.nominal.focal_px, width, height)
+                return u, nominal
+        loc = header.location
+        self.u = reference_directions(stars.ra_deg, stars.dec_deg, t, loc)
+        self.nominal = nominal_camera(header.ra_deg, header.dec_deg, t, loc,
+                                      float(header.focal_px), width, height)
+        self.key, self.t = key, t
+        return self.u, self.nominal
+
+
 def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                     s: MatchSettings = MatchSettings(), prior: FrameState | None = None,
-                    saturation: float | None = None) -> FrameResult:
+                    saturation: float | None = None,
+                    cache: SkyCache | None = None) -> FrameResult:
     """Calibrate one frame: star matching (warm if ``prior``, else cold; asterism fallback)
     and rotation calibration. Never raises for a frame that does not match."""
     t0 = _time.perf_counter()
@@ -279,7 +315,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                              f"{s.min_stars})")
     t_mid = header.t_mid
     loc = header.location
-    u = reference_directions(stars.ra_deg, stars.dec_deg, t_mid, loc)
+    u, nominal = (cache or SkyCache()).get(header, stars, W, H)
     bg, noise = image_noise(image)
     chain = _factor_chain(W, H)
     pyr = Pyramid(image, chain)
@@ -292,7 +328,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         for hyp in hyps:
             xy_placed = np.full((len(stars), 2), np.nan)
             xy_placed[:] = hyp.apply(pts, centre)
-            v = _verify(image, pyr, u, xy_placed, mirrored_of(hyp), f0, xc, yc, noise, s)
+            v = _verify(image, pyr, chain[-1], u, xy_placed, mirrored_of(hyp), f0, xc, yc, noise, s)
             if v.ok:
                 return hyp, v
             if best_fail is None or v.n_used > best_fail.n_used:
@@ -312,7 +348,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                                      s.max_search_stars)
             if len(sel) < 3:
                 break
-            factors = tuple(k for k in chain if w / k >= 3 or k == 1)
+            factors = tuple(k for k in chain if w / k >= 3 or k == chain[-1])
             space = SearchSpace(w, np.radians(s.warm_angle_deg), parities=(1,))
             hyps = search(pyr, pts[sel], centre, space, factors=factors, max_peaks=2,
                           method=s.correlation)
@@ -321,7 +357,6 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                 mode = "warm"
                 break
         timings["warm"] = _time.perf_counter() - tw
-    nominal = nominal_camera(header.ra_deg, header.dec_deg, t_mid, loc, f0, W, H)
     npts, nfront = predict_pixels(nominal, u)
     npts[~nfront] = np.nan
     if found is None:
@@ -345,7 +380,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         for h in hyps:
             space = SearchSpace(12.0, np.radians(0.5), h.dx, h.dy, h.alpha_rad,
                                 parities=(h.parity,))
-            refined += search(pyr, npts[sel], centre, space, factors=(1,), max_peaks=1,
+            refined += search(pyr, npts[sel], centre, space, factors=chain[-1:], max_peaks=1,
                               method=s.correlation)[:1]
         found = attempt(refined, npts, sel, lambda h: h.parity < 0, "asterism", None)
         mode = "asterism"
@@ -422,6 +457,7 @@ def calibrate_run(load_frames, stars: ReferenceStars | None, s: MatchSettings,
     frame (within ``max_gap_s``), falling back to cold."""
     out = []
     prior: FrameState | None = None
+    cache = SkyCache()
     for header, image in load_frames:
         if isinstance(image, str):
             res = failed_result(header, "failed", image)
@@ -433,7 +469,7 @@ def calibrate_run(load_frames, stars: ReferenceStars | None, s: MatchSettings,
                     > s.max_gap_s:
                 prior = None
             try:
-                res = calibrate_frame(image, header, stars, s, prior, saturation)
+                res = calibrate_frame(image, header, stars, s, prior, saturation, cache)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 res = failed_result(header, "failed", f"{type(exc).__name__}: {exc}")
             if res.state is not None:

@@ -51,7 +51,7 @@ def _patches(image: np.ndarray, cx: np.ndarray, cy: np.ndarray, half: int):
     off = np.arange(-half, half + 1)
     ys = np.clip(cy[:, None] + off, 0, H - 1)
     xs = np.clip(cx[:, None] + off, 0, W - 1)
-    return np.asarray(image, np.float64)[ys[:, :, None], xs[:, None, :]]
+    return np.asarray(image)[ys[:, :, None], xs[:, None, :]].astype(np.float64)
 
 
 def refine_paper(image: np.ndarray, xy: np.ndarray, half: int = 3,

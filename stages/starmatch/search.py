@@ -85,26 +85,31 @@ class Pyramid:
 
     def __init__(self, image: np.ndarray, factors: tuple[int, ...], blur_px: float = 1.0,
                  blur_full_px: float = 1.0):
-        img = np.asarray(image, np.float32)
-        self.height, self.width = img.shape
+        self.image = np.asarray(image, np.float32)
+        self.height, self.width = self.image.shape
+        self.factors = tuple(sorted(set(factors) | {1}))
+        self.blur_px, self.blur_full_px = blur_px, blur_full_px
         self.levels: dict[int, np.ndarray] = {}
-        for k in sorted(set(factors) | {1}):
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        """Level ``k``, computed on first use (a warm search never needs the coarsest)."""
+        if k not in self.levels:
+            img = self.image
             if k == 1:
-                g = cv2.GaussianBlur(img, (0, 0), blur_full_px) if blur_full_px > 0 else img
+                s = self.blur_full_px
+                g = cv2.GaussianBlur(img, (0, 0), s) if s > 0 else img
             else:
                 h, w = (self.height // k) * k, (self.width // k) * k
                 g = cv2.resize(img[:h, :w], (w // k, h // k), interpolation=cv2.INTER_AREA)
-                g = cv2.GaussianBlur(g, (0, 0), blur_px) if blur_px > 0 else g
+                g = cv2.GaussianBlur(g, (0, 0), self.blur_px) if self.blur_px > 0 else g
             self.levels[k] = _log_contrast(g)
-
-    def __getitem__(self, k: int) -> np.ndarray:
         return self.levels[k]
 
 
 def _log_contrast(g: np.ndarray) -> np.ndarray:
     b = float(np.median(g[:: max(1, g.shape[0] // 200), :: max(1, g.shape[1] // 200)]))
     b = max(b, 1e-3 * max(float(g.max()), 1e-12), 1e-12)
-    return np.log(np.maximum(g, b) / b).astype(np.float32)
+    return cv2.log(np.maximum(g, np.float32(b)) * np.float32(1.0 / b))
 
 
 def _level_xy(xy: np.ndarray, k: int) -> np.ndarray:

@@ -1,0 +1,93 @@
+"""Benchmarks of star matching on full-size 2352 x 1568 frames (`make bench` prints them).
+
+Targets (issue 4): cold <= 2 s, warm <= 50 ms per frame, rotation solve <= 5 ms. Figures are
+printed, not asserted: timing depends on the machine.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from starmatch_helpers import reference_stars, write_reference_stars
+
+from pipelines.simulate import get_scenario, simulate_night
+from schemas import Archive, read_raw_frame
+from stages.starmatch.calibrate import (
+    FrameState,
+    MatchSettings,
+    ReferenceStars,
+    SkyCache,
+    calibrate_frame,
+)
+from stages.starmatch.project import reference_directions
+from stages.starmatch.rotation import solve_rotation
+from stages.starmatch.search import correlate_fft, correlate_sparse
+
+pytestmark = pytest.mark.bench
+
+
+@pytest.fixture(scope="module")
+def paper_frames(tmp_path_factory):
+    archive = Archive(tmp_path_factory.mktemp("bench-paper") / "archive")
+    res = simulate_night(archive, get_scenario("paper").with_(max_pairs=4, offset_px_max=300.0),
+                         seed=3, workers=2)
+    write_reference_stars(archive, res.night)
+    frames = [read_raw_frame(archive.path("raw_frame", night=res.night, station="feleacu",
+                                          frame=f"feleacu-{i:05d}")) for i in range(4)]
+    region = frames[0][1].region
+    stars = ReferenceStars.from_table(reference_stars(archive, res.night, region))
+    calibrate_frame(*frames[0], stars)  # warm up astropy and numpy
+    return frames, stars
+
+
+def _best_of(fn, n=3):
+    times, out = [], None
+    for _ in range(n):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def test_bench_cold_warm_and_rotation_solve(paper_frames):
+    frames, stars = paper_frames
+    assert frames[0][0].shape == (1568, 2352)
+    cold = []
+    prior = None
+    warm = []
+    cache = SkyCache()  # as calibrate_run keeps one per run
+    for image, header in frames:
+        t, res = _best_of(lambda im=image, h=header: calibrate_frame(im, h, stars))
+        cold.append(t)
+        assert res.row["status"] == "ok"
+        if prior is not None:
+            tw, resw = _best_of(lambda im=image, h=header, p=prior:
+                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache))
+            assert resw.row["mode"] == "warm"
+            warm.append(tw)
+        prior = FrameState(res.state.R, res.state.focal_px, res.state.t_mid)
+    m = res.matches[res.matches.used]
+    idx = np.searchsorted(stars.star_id, m.star_id.to_numpy())
+    u = reference_directions(stars.ra_deg[idx], stars.dec_deg[idx], header.t_mid,
+                             header.location)
+    xy = m[["x_px", "y_px"]].to_numpy()
+    t_solve, fit = _best_of(lambda: solve_rotation(u, xy, header.focal_px, 1175.5, 783.5), 20)
+    print(f"\n[bench starmatch] 2352x1568, {len(stars)} reference stars, {len(m)} used: "
+          f"cold {np.median(cold):.2f} s (max {max(cold):.2f}; target <= 2 s), "
+          f"warm {1e3 * np.median(warm):.0f} ms (max {1e3 * max(warm):.0f}; target <= 50 ms), "
+          f"rotation solve {1e3 * t_solve:.2f} ms (target <= 5 ms), rms {fit.rms_px:.3f} px")
+
+
+def test_bench_sparse_against_fft_correlation():
+    rng = np.random.default_rng(0)
+    L = rng.random((98, 147)).astype(np.float32)
+    for n_stars in (20, 40, 200):
+        pos = np.stack([rng.integers(-30, 177, (100, n_stars)),
+                        rng.integers(-30, 128, (100, n_stars))], axis=-1)
+        ts, a = _best_of(lambda p=pos: correlate_sparse(L, p, 20))
+        tf, b = _best_of(lambda p=pos: correlate_fft(L, p, 20))
+        assert np.allclose(a, b, atol=1e-3)
+        print(f"\n[bench starmatch] coarse level 147x98, 100 angles x 41x41 shifts, "
+              f"{n_stars} stars: sparse gather {1e3 * ts:.1f} ms, FFT {1e3 * tf:.1f} ms")
