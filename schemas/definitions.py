@@ -200,7 +200,9 @@ INGEST_LOG = register(ArtifactType(
 # One row per candidate blob per side of a pair in `candidates`; one row per pair in
 # `difference_pairs` (every pair of the night, whatever its status). Pixel coordinates are those
 # of the candidate's own frame (side "left": the left frame). The elongation axis is the blob's
-# principal axis: angle from +x toward +y, endpoints where the axis leaves the blob.
+# principal axis: angle from +x toward +y, endpoints where the axis leaves the blob. x_px, y_px:
+# centroid of the detected part (the midpoint of the endpoints, on the axis through the pixels'
+# mean: holes cut into a streak do not pull it along); xw_px, yw_px: intensity-weighted mean.
 
 CANDIDATES = register(ArtifactType(
     "candidates", "parquet", ("night",), "{night}/difference/candidates.parquet",

@@ -1,0 +1,337 @@
+"""Satellite pixels by foreground/background difference analysis (paper Sec. 5, eq. 15-21).
+
+For the left side the foreground is the left image and the background the right image warped
+onto it (stars on stars) and smoothed; for the right side the roles swap:
+
+    I_F = I_L,   I_B = I_RL * G                                              (15)
+    I_T(x, y) = eta max(I_F(x, y), I_B(x, y))                                (16)
+    M_F = (I_F > T),   M_B = (I_B > T)                                       (17)
+    M_FD = M_F (+) D,  M_BD = M_B (+) D     (D: a disc of radius 4 px)      (18)
+    M = M_FD AND M_BD                                                        (19)
+    I_Delta = I_F - I_B                                                      (20)
+    I_R = (I_Delta > I_T) AND (I_Delta > T) AND NOT M                        (21)
+
+(The paper's eq. 18 reads M_FD = M_B (+) D, M_BD = M_D (+) D: a typo for the above.)
+
+:func:`difference_rule` is eq. 16-21 literally. :func:`candidate_pixels` computes the same set
+faster: where ``I_Delta > T`` and ``I_B >= 0`` also ``I_F > T``, so ``M_FD`` is true at every
+pixel that could pass, and eq. 19 reduces to ``M_BD`` there; and with ``I_F > I_B``,
+``max(I_F, I_B) = I_F``. For 8-bit frames the whole rule runs on uint8 arrays (``I_T`` through
+a lookup table, exact).
+
+Thresholds (eq. 17): the paper's T = 10 DNU applies to 8-bit frames of a ~5 DNU sky
+(``threshold_mode="paper"``). For 16-bit or float frames (``"noise"``; ``"auto"`` picks by the
+frame type) each image has its sky level subtracted first and T is a multiple of the measured
+sky noise: ``noise_mask_sigma`` for the star masks, ``noise_diff_sigma`` for the difference.
+
+Pixels without a warped counterpart (the fields only partly overlap) are never candidates; nor
+are saturated stars' blooming, bleed trails and spider spikes, which sit at camera-fixed angles
+and so do not align between the two cameras (:mod:`.saturation`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+__all__ = ["DetectParams", "Levels", "disc", "warp_to", "no_data_value", "gaussian_background",
+           "threshold_image", "star_mask", "difference_rule", "candidate_pixels",
+           "levels_for", "sky_and_noise", "saturation_level",
+           "AffineRegion", "MaskRegion", "kernel_radius"]
+
+
+@dataclass(frozen=True)
+class DetectParams:
+    """The detector's parameters (paper defaults; see the stage config for the docs)."""
+
+    eta: float = 0.4
+    static_threshold_dnu: float = 10.0
+    threshold_mode: str = "auto"
+    noise_mask_sigma: float = 2.0
+    noise_diff_sigma: float = 4.0
+    background_sigma_px: float = 1.0
+    dilate_radius_px: int = 4
+    saturation_dnu: float = 0.0
+    saturation_min_px: int = 3
+    saturation_grow_px: int = 4
+    saturation_radial_tol_px: float = 2.0
+    saturation_gap_px: float = 6.0
+    saturation_link_px: float = 12.0
+    saturation_zone_scale: float = 0.3
+
+
+@dataclass(frozen=True)
+class Levels:
+    """Where eq. 16-21 are evaluated: ``F - fg_offset``, ``B - bg_offset``; thresholds."""
+
+    fg_offset: float
+    bg_offset: float
+    mask_threshold: float  # T of eq. 17
+    diff_threshold: float  # T of eq. 21
+    mode: str
+
+
+@lru_cache(maxsize=8)
+def disc(radius: int) -> np.ndarray:
+    """The structuring element D of eq. 18: pixels within ``radius`` of the centre."""
+    r = int(radius)
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    return ((xx * xx + yy * yy) <= r * r).astype(np.uint8)
+
+
+def kernel_radius(sigma_px: float, dtype=np.uint8) -> int:
+    """Half size of the Gaussian kernel OpenCV uses for ``sigma_px`` (``ksize=(0, 0)``)."""
+    k = int(round(sigma_px * (3 if np.dtype(dtype) == np.uint8 else 4) * 2 + 1)) | 1
+    return k // 2
+
+
+def warp_to(other: np.ndarray, matrix: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``other`` resampled onto the foreground's pixel grid: ``out(p) = other(matrix @ p)``.
+
+    ``matrix`` (2x3) maps foreground pixels to ``other``'s pixels (for the left side, the
+    left->right star transform); bilinear, sub-pixel. Outside ``other`` it is
+    :func:`no_data_value` (the full scale, or +inf for floats): there the difference of eq. 20
+    is never positive and the background star mask is set, so those pixels, and the smoothing
+    kernel's margin about them, cannot become candidates (see also :class:`AffineRegion`).
+    """
+    h, w = shape
+    return cv2.warpAffine(other, np.asarray(matrix, np.float64), (int(w), int(h)),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=no_data_value(other))
+
+
+def no_data_value(image: np.ndarray) -> float:
+    """The background value where there is no warped counterpart."""
+    if np.issubdtype(image.dtype, np.integer):
+        return float(np.iinfo(image.dtype).max)
+    return float("inf")
+
+
+def gaussian_background(warped: np.ndarray, sigma_px: float) -> np.ndarray:
+    """I_B = I_warped * G (eq. 15), same type as the input."""
+    if sigma_px <= 0:
+        return warped
+    return cv2.GaussianBlur(warped, (0, 0), float(sigma_px), borderType=cv2.BORDER_REFLECT)
+
+
+def sky_and_noise(image: np.ndarray, step: int = 7) -> tuple[float, float]:
+    """Robust sky level and noise of an image: median and 1.4826 MAD of a pixel subsample."""
+    sample = np.asarray(image[::step, ::step], np.float64).ravel()
+    sample = sample[np.isfinite(sample)]
+    if sample.size == 0:
+        return 0.0, 1.0
+    med = float(np.median(sample))
+    mad = float(np.median(np.abs(sample - med))) * 1.4826
+    if not mad > 0:  # quantised sky (8-bit, low level): fall back to the standard deviation
+        core = sample[np.abs(sample - med) <= 5 * max(np.std(sample), 1e-6)]
+        mad = float(np.std(core)) if core.size else 1.0
+    return med, max(mad, 1e-6)
+
+
+def levels_for(fg: np.ndarray, bg: np.ndarray, params: DetectParams) -> Levels:
+    """The offsets and thresholds of eq. 16-21 for this foreground/background."""
+    mode = params.threshold_mode
+    if mode == "auto":
+        mode = "paper" if fg.dtype == np.uint8 else "noise"
+    if mode == "paper":
+        t = float(params.static_threshold_dnu)
+        return Levels(0.0, 0.0, t, t, "paper")
+    if mode != "noise":
+        raise ValueError(f"threshold_mode {params.threshold_mode!r}: use auto, paper or noise")
+    sky_f, sig_f = sky_and_noise(fg)
+    sky_b, _ = sky_and_noise(bg)
+    return Levels(sky_f, sky_b, params.noise_mask_sigma * sig_f,
+                  params.noise_diff_sigma * sig_f, "noise")
+
+
+def threshold_image(fg: np.ndarray, bg: np.ndarray, eta: float) -> np.ndarray:
+    """I_T = eta max(I_F, I_B) (eq. 16), float32."""
+    return eta * np.maximum(fg, bg).astype(np.float32)
+
+
+def star_mask(fg: np.ndarray, bg: np.ndarray, threshold: float, radius: int) -> np.ndarray:
+    """M = (M_F (+) D) AND (M_B (+) D) (eq. 17-19), bool."""
+    k = disc(radius)
+    mf = cv2.dilate((fg > threshold).astype(np.uint8), k)
+    mb = cv2.dilate((bg > threshold).astype(np.uint8), k)
+    return (mf & mb).astype(bool)
+
+
+def difference_rule(fg: np.ndarray, bg: np.ndarray, levels: Levels,
+                    params: DetectParams) -> np.ndarray:
+    """I_R of eq. 20-21, literally (the reference for :func:`candidate_pixels`), bool."""
+    f = fg.astype(np.float32) - np.float32(levels.fg_offset)
+    b = bg.astype(np.float32) - np.float32(levels.bg_offset)
+    delta = f - b  # eq. 20
+    it = threshold_image(f, b, params.eta)
+    m = star_mask(f, b, levels.mask_threshold, params.dilate_radius_px)
+    return (delta > it) & (delta > levels.diff_threshold) & ~m
+
+
+@lru_cache(maxsize=16)
+def _eta_lut(eta: float) -> np.ndarray:
+    # for integer I_Delta and I_F, I_Delta > eta * I_F  <=>  I_Delta > floor(eta * I_F)
+    v = np.floor(eta * np.arange(256) + 1e-9)
+    return np.clip(v, 0, 255).astype(np.uint8)
+
+
+@lru_cache(maxsize=8)
+def _disc_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    dy, dx = np.nonzero(disc(radius))
+    return dy - radius, dx - radius
+
+
+def _dilated_at(mask_of, image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                radius: int) -> np.ndarray:
+    """``(mask_of(image) (+) D)`` at the pixels (xs, ys) only (eq. 18 where it is needed).
+
+    Offsets falling outside the image are clipped onto it; a clipped offset is still inside
+    the disc, so this equals ``cv2.dilate`` (whose border never dilates) at those pixels.
+    """
+    h, w = image.shape
+    dy, dx = _disc_offsets(int(radius))
+    out = np.zeros(len(xs), bool)
+    for oy, ox in zip(dy, dx, strict=True):
+        yy = np.clip(ys + oy, 0, h - 1) if oy else ys
+        xx = np.clip(xs + ox, 0, w - 1) if ox else xs
+        out |= mask_of(image[yy, xx])
+    return out
+
+
+def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
+                     params: DetectParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels of I_R (eq. 21): (xs, ys, I_Delta there), in row-major order.
+
+    Same set as :func:`difference_rule`, faster: the difference ``I_Delta > T`` is computed
+    over the image (it leaves a sparse set: the satellites, noise peaks, star cores), the rest
+    of eq. 16-21 only at those pixels; ``M_F (+) D`` is true wherever ``I_Delta > T >= T_mask``
+    and ``I_B >= 0`` (it contains the pixel itself), and is evaluated only otherwise.
+    """
+    tmask, tdiff = levels.mask_threshold, levels.diff_threshold
+    if (fg.dtype == np.uint8 and bg.dtype == np.uint8 and levels.fg_offset == 0
+            and levels.bg_offset == 0 and tdiff >= 0):
+        delta8 = cv2.subtract(fg, bg)  # saturates at 0: negative differences never pass
+        pts = cv2.findNonZero(cv2.compare(delta8, int(np.floor(tdiff)), cv2.CMP_GT))
+        if pts is None:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        pts = pts.reshape(-1, 2)
+        xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+        fv, dv = fg[ys, xs], delta8[ys, xs]
+        keep = dv > _eta_lut(float(params.eta))[fv]  # eq. 16, 21 (I_F > I_B here)
+        f_implied = tmask <= tdiff  # I_B >= 0
+        fimg, bimg = fg, bg
+        dvals = dv.astype(np.float64)
+    else:
+        fimg = fg.astype(np.float32) - np.float32(levels.fg_offset)
+        bimg = bg.astype(np.float32) - np.float32(levels.bg_offset)
+        delta = fimg - bimg  # eq. 20
+        ys, xs = np.nonzero(delta > tdiff)
+        xs, ys = xs.astype(np.int64), ys.astype(np.int64)
+        fv, bv, dv = fimg[ys, xs], bimg[ys, xs], delta[ys, xs]
+        keep = dv > params.eta * np.maximum(fv, bv)  # eq. 16, 21
+        f_implied = False
+        dvals = dv.astype(np.float64)
+    xs, ys, dvals = xs[keep], ys[keep], dvals[keep]
+    r = params.dilate_radius_px
+    masked = _dilated_at(lambda v: v > tmask, bimg, xs, ys, r)  # M_BD, eq. 17-18
+    if not f_implied and masked.any():
+        idx = np.flatnonzero(masked)
+        masked[idx] = _dilated_at(lambda v: v > tmask, fimg, xs[idx], ys[idx], r)  # M_FD
+    keep = ~masked  # eq. 19, 21
+    return xs[keep], ys[keep], dvals[keep]
+
+
+# -- where there is no warped counterpart ---------------------------------------------------
+
+
+class AffineRegion:
+    """Foreground pixels whose warped counterpart lies inside the other image.
+
+    ``matrix`` maps foreground pixels to the other image's; pixels closer than ``margin_px``
+    to the other image's edge are out (the Gaussian of eq. 15 would mix in the border). The
+    no-data value beyond it also sets the star mask up to ``spread_px`` further in; a blob
+    within that of the edge is cut by it (:meth:`boundary_distance`).
+    """
+
+    def __init__(self, matrix: np.ndarray, other_shape: tuple[int, int],
+                 fg_shape: tuple[int, int], margin_px: float, spread_px: float = 0.0):
+        self.A = np.asarray(matrix, float)[:, :2]
+        self.t = np.asarray(matrix, float)[:, 2]
+        self.scale = float(np.sqrt(abs(np.linalg.det(self.A))))
+        self.other_shape = other_shape
+        self.fg_shape = fg_shape
+        self.margin = float(margin_px)
+        self.spread = float(spread_px)
+
+    def _dist_other(self, xs, ys):
+        q = np.column_stack([xs, ys]).astype(float) @ self.A.T + self.t
+        h, w = self.other_shape
+        m = self.margin
+        return np.minimum.reduce([q[:, 0] - m, (w - 1 - m) - q[:, 0], q[:, 1] - m,
+                                  (h - 1 - m) - q[:, 1]]) / max(self.scale, 1e-12)
+
+    def contains(self, xs, ys) -> np.ndarray:
+        return self._dist_other(xs, ys) >= 0
+
+    def boundary_distance(self, xs, ys) -> np.ndarray:
+        """Distance (foreground px) to the nearest edge of the region or of the image."""
+        h, w = self.fg_shape
+        xs = np.asarray(xs, float)
+        ys = np.asarray(ys, float)
+        own = np.minimum.reduce([xs, (w - 1) - xs, ys, (h - 1) - ys])
+        return np.minimum(own, self._dist_other(xs, ys) - self.spread)
+
+    def fraction(self) -> float:
+        """Fraction of the foreground's area inside (exact, by polygon intersection)."""
+        h, w = self.fg_shape
+        ho, wo = self.other_shape
+        m = self.margin
+        own = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+        corners = np.array([[m, m], [wo - 1 - m, m], [wo - 1 - m, ho - 1 - m],
+                            [m, ho - 1 - m]], float)
+        back = (corners - self.t) @ np.linalg.inv(self.A).T  # other's region in fg pixels
+        e1, e2 = back[1] - back[0], back[2] - back[1]
+        if e1[0] * e2[1] - e1[1] * e2[0] < 0:
+            back = back[::-1]
+        area, _ = cv2.intersectConvexConvex(own.astype(np.float32), back.astype(np.float32))
+        return float(max(area, 0.0) / (w * h))
+
+
+class MaskRegion:
+    """Foreground pixels where a background image has data (``valid`` bool image); the
+    no-data value sets the star mask up to ``spread_px`` into it."""
+
+    def __init__(self, valid: np.ndarray, spread_px: float = 0.0):
+        self.valid = np.asarray(valid, bool)
+        self.spread = float(spread_px)
+        self._inner = None
+
+    def contains(self, xs, ys) -> np.ndarray:
+        return self.valid[np.asarray(ys, np.int64), np.asarray(xs, np.int64)]
+
+    def boundary_distance(self, xs, ys) -> np.ndarray:
+        """0 within ``spread_px + 2`` px of the region's or the image's edge, else 2."""
+        if self._inner is None:
+            r = int(np.ceil(self.spread)) + 2
+            padded = np.pad(self.valid.astype(np.uint8), r)
+            self._inner = cv2.erode(padded, disc(r))[r:-r, r:-r] > 0
+        inner = self._inner[np.asarray(ys, np.int64), np.asarray(xs, np.int64)]
+        return np.where(inner, 2.0, 0.0)
+
+    def fraction(self) -> float:
+        return float(self.valid.mean())
+
+
+# -- saturated stars ----------------------------------------------------------------------
+
+
+def saturation_level(image: np.ndarray, params: DetectParams) -> float | None:
+    """The saturation level: the parameter, else the full scale of an integer type."""
+    if params.saturation_dnu > 0:
+        return float(params.saturation_dnu)
+    if np.issubdtype(image.dtype, np.integer):
+        return float(np.iinfo(image.dtype).max)
+    return None

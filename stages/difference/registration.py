@@ -1,0 +1,102 @@
+"""The transform between the matched reference stars of two frames (paper Sec. 5, first step).
+
+The paper fits a rotation and a translation between the left and the right star positions by
+least squares. The two telescopes' focal lengths differ by 0.08 % (Sec. 3.2), about 1 px across
+the frame: on the paper's Table 1 the rigid fit leaves 0.59 px rms and a similarity (the scale
+free) 0.21 px (``tests/test_geometry_transforms2d.py``), so the similarity is the default. The
+fits themselves are :class:`geometry.SimilarityTransform` / :class:`geometry.RigidTransform`;
+this module pairs the stars, rejects outliers and judges the registration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from geometry import RigidTransform, SimilarityTransform
+
+__all__ = ["Registration", "RegistrationError", "TRANSFORMS", "frame_stars", "common_stars",
+           "fit_registration"]
+
+TRANSFORMS = {"similarity": SimilarityTransform, "rigid": RigidTransform}
+
+
+class RegistrationError(ValueError):
+    """Too few common stars to fit a transform."""
+
+
+def frame_stars(matches: pd.DataFrame, frame_id: str, flag: str = "ok") -> pd.DataFrame:
+    """The refined pixel positions of one frame's matched stars, indexed by ``star_id``.
+
+    ``matches`` has the columns of the ``star_matches`` artifact; only rows with ``flag``
+    (the star matching's "found a star here" flag) and finite positions are kept.
+    """
+    rows = matches[(matches["frame_id"] == frame_id) & (matches["flag"] == flag)]
+    rows = rows[np.isfinite(rows["x_px"]) & np.isfinite(rows["y_px"])]
+    return rows.drop_duplicates("star_id").set_index("star_id")[["x_px", "y_px"]].sort_index()
+
+
+def common_stars(src: pd.DataFrame, dst: pd.DataFrame) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """Stars found in both frames: (star ids, src positions (N, 2), dst positions (N, 2))."""
+    ids = np.intersect1d(src.index.to_numpy(), dst.index.to_numpy())
+    return (ids, src.loc[ids, ["x_px", "y_px"]].to_numpy(float),
+            dst.loc[ids, ["x_px", "y_px"]].to_numpy(float))
+
+
+@dataclass(frozen=True)
+class Registration:
+    """A fitted star transform ``dst ~ transform(src)`` and how well it fits."""
+
+    transform: SimilarityTransform
+    kind: str
+    n_common: int
+    inliers: np.ndarray  # bool (n_common,)
+    rms_px: float  # over the inliers
+    max_px: float  # largest inlier residual
+
+    @property
+    def n_used(self) -> int:
+        return int(np.count_nonzero(self.inliers))
+
+
+def fit_registration(src, dst, kind: str = "similarity", *, clip: float = 4.0,
+                     floor_px: float = 0.5, max_iter: int = 5) -> Registration:
+    """Least-squares transform from ``src`` to ``dst`` star positions, outliers rejected.
+
+    After each fit, stars whose residual exceeds ``max(clip * 1.4826 * median residual,
+    floor_px)`` are left out and the fit repeated, until the set is stable (a mismatched
+    star, a star blended in one frame only). At least three stars stay in (two when only two
+    are given).
+
+    Raises
+    ------
+    RegistrationError
+        Fewer than two common stars.
+    """
+    if kind not in TRANSFORMS:
+        raise ValueError(f"transform {kind!r}: use one of {sorted(TRANSFORMS)}")
+    cls = TRANSFORMS[kind]
+    src = np.asarray(src, float).reshape(-1, 2)
+    dst = np.asarray(dst, float).reshape(-1, 2)
+    n = len(src)
+    if n < 2:
+        raise RegistrationError(f"{n} common star(s): a transform needs at least 2")
+    inl = np.ones(n, bool)
+    tr = cls.fit(src, dst)
+    for _ in range(max_iter):
+        tr = cls.fit(src[inl], dst[inl])
+        res = np.hypot(*tr.residuals(src, dst).T)
+        thr = max(clip * 1.4826 * float(np.median(res[inl])), floor_px)
+        new = res <= thr
+        if np.count_nonzero(new) < min(3, n):
+            new = res <= np.sort(res)[min(3, n) - 1]
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    tr = cls.fit(src[inl], dst[inl])
+    res = np.hypot(*tr.residuals(src, dst).T)
+    return Registration(tr, kind, n, inl, float(np.sqrt(np.mean(res[inl] ** 2))),
+                        float(np.max(res[inl])))

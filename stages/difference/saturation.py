@@ -1,0 +1,148 @@
+"""Saturated stars: their blooming, bleed trails and diffraction spikes are not satellites.
+
+A saturated star is the same in both frames only at its core: its bleed trail runs along the
+sensor's columns, its spider spikes at the telescope's angles, both fixed to the camera, so
+after warping one frame onto the other (which turns by the relative roll of the cameras) they
+no longer coincide, and the difference rule (eq. 21) sees bright linear structures present in
+one image only: false streaks. The paper's star mask (eq. 19) covers the core only.
+
+Every artifact of a saturated star is radial: it starts at the core and points away from it.
+So, per group of at least ``saturation_min_px`` saturated pixels (fewer: hot pixels and
+cosmic-ray hits, from which nothing spreads):
+
+- candidates within ``saturation_grow_px`` of its saturated pixels are dropped (blooming);
+- a connected component of candidates is dropped when it is radial, i.e. it starts at the star
+  (a pixel within ``saturation_grow_px + saturation_gap_px + saturation_zone_scale * r^3`` of
+  its saturated pixels, r the core radius: the brighter the star, the farther out its spikes
+  and trail differ between the frames; ~15 px for r = 2.5 px, ~110 px for r = 7 px) and its
+  principal axis passes within ``r + saturation_radial_tol_px`` of the centre; or when it is
+  compact and starts at the star.
+
+A satellite that passes beside a bright star keeps all of its pixels except those on the core;
+one whose streak starts at a bright star's core and points away from it is lost (rare).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .blobs import group_fragments, label_pixels
+from .detect import DetectParams
+
+__all__ = ["SaturatedStars", "find_saturated"]
+
+
+@dataclass
+class SaturatedStars:
+    """The saturated stars of one image."""
+
+    xy: np.ndarray  # (N, 2) saturated pixels
+    star: np.ndarray  # (N,) their star
+    centre: np.ndarray  # (K, 2)
+    radius: np.ndarray  # (K,) core radius, px
+    grow_px: float
+    radial_tol_px: float
+    gap_px: float
+    zone_scale: float
+    _tree: cKDTree | None = None
+
+    def __len__(self) -> int:
+        return len(self.centre)
+
+    def _nearest(self, xs, ys, reach: float) -> tuple[np.ndarray, np.ndarray]:
+        if self._tree is None:
+            self._tree = cKDTree(self.xy)
+        d, i = self._tree.query(np.column_stack([xs, ys]).astype(float),
+                                distance_upper_bound=reach + 1e-6)
+        hit = np.isfinite(d)
+        return hit, np.where(hit, self.star[np.minimum(i, len(self.xy) - 1)], -1)
+
+    def near_core(self, xs, ys) -> np.ndarray:
+        """Pixels within ``grow_px`` of a saturated pixel (the blooming)."""
+        if len(self) == 0 or len(xs) == 0:
+            return np.zeros(len(xs), bool)
+        return self._nearest(xs, ys, self.grow_px)[0]
+
+    def radial_components(self, xs, ys, labels) -> np.ndarray:
+        """Per pixel: is its component an artifact of a saturated star (see the module)?"""
+        xs = np.asarray(xs, float)
+        ys = np.asarray(ys, float)
+        if len(self) == 0 or len(xs) == 0:
+            return np.zeros(len(xs), bool)
+        g = np.asarray(labels, np.int64)
+        G = int(g.max()) + 1
+        n = np.maximum(np.bincount(g, minlength=G), 1).astype(float)  # labels may have gaps
+        mx = np.bincount(g, xs, G) / n
+        my = np.bincount(g, ys, G) / n
+        dx, dy = xs - mx[g], ys - my[g]
+        cxx = np.bincount(g, dx * dx, G) / n
+        cyy = np.bincount(g, dy * dy, G) / n
+        cxy = np.bincount(g, dx * dy, G) / n
+        theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+        half = 0.5 * (cxx + cyy)
+        rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
+        elongated = (half + rad) > 4.0 * np.clip(half - rad, 0, None)
+        # which star each component starts at: its pixels' nearest saturated pixels
+        r3 = self.radius ** 3
+        reach = self.grow_px + self.gap_px + self.zone_scale * float(r3.max())
+        hit, star = self._nearest(xs, ys, reach)
+        dist = np.full(len(xs), np.inf)
+        if hit.any():
+            d, _ = self._tree.query(np.column_stack([xs[hit], ys[hit]]))
+            dist[hit] = d
+        zone = self.grow_px + self.gap_px + self.zone_scale * r3
+        hit &= dist <= zone[np.maximum(star, 0)]
+        bad = np.zeros(G, bool)
+        for comp, k in set(zip(g[hit].tolist(), star[hit].tolist(), strict=True)):
+            if not elongated[comp]:
+                bad[comp] = True
+                continue
+            ox, oy = self.centre[k, 0] - mx[comp], self.centre[k, 1] - my[comp]
+            across = abs(ox * np.sin(theta[comp]) - oy * np.cos(theta[comp]))
+            bad[comp] |= across <= self.radius[k] + self.radial_tol_px
+        return bad[g]
+
+
+def find_saturated(image: np.ndarray, level: float | None,
+                   params: DetectParams) -> SaturatedStars | None:
+    """The saturated stars of ``image`` (pixels >= ``level``), or None if there are none.
+
+    Groups of saturated pixels within ``saturation_link_px`` of each other are one star (a
+    very bright star saturates along its spikes and bleed trail too); its centre is the mean
+    of its saturated pixels, its core radius that of a disc of as many pixels.
+    """
+    if level is None:
+        return None
+    if image.dtype == np.uint8:
+        if level > 255:
+            return None
+        pts = cv2.findNonZero(cv2.compare(image, int(np.ceil(level)) - 1, cv2.CMP_GT))
+        if pts is None:
+            return None
+        pts = pts.reshape(-1, 2)
+        xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+    else:
+        ys, xs = np.nonzero(image >= level)
+    if len(xs) < max(params.saturation_min_px, 1):
+        return None
+    labels = label_pixels(xs, ys)
+    big = np.bincount(labels)[labels] >= params.saturation_min_px
+    if not big.any():
+        return None
+    xs, ys, labels = xs[big], ys[big], labels[big]
+    star = group_fragments(xs, ys, labels, params.saturation_link_px)
+    K = int(star.max()) + 1
+    n = np.bincount(star, minlength=K).astype(float)
+    cx = np.bincount(star, xs.astype(float), K) / n
+    cy = np.bincount(star, ys.astype(float), K) / n
+    core_radius = np.sqrt(n / np.pi) + 0.5
+    return SaturatedStars(np.column_stack([xs, ys]).astype(float), star,
+                          np.column_stack([cx, cy]), core_radius,
+                          float(params.saturation_grow_px),
+                          float(params.saturation_radial_tol_px),
+                          float(params.saturation_gap_px),
+                          float(params.saturation_zone_scale))

@@ -1,0 +1,284 @@
+"""Differencing (Sec. 5, eq. 15-21): the pure functions, on synthetic frames."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry import RigidTransform, SimilarityTransform
+from pipelines.simulate.render import FrameScene, render_frame
+from stages.difference import (
+    DetectParams,
+    candidate_pixels,
+    detect_side,
+    difference_rule,
+    fit_registration,
+    group_fragments,
+    label_pixels,
+    measure_objects,
+    stereo_background,
+)
+from stages.difference.detect import AffineRegion, levels_for
+
+W, H = 640, 480
+
+
+def _streak(x0, y0, x1, y1, n=80):
+    t = (np.arange(n) + 0.5) / n
+    return np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)])
+
+
+def _frame(rng, stars_xy, flux, streaks=(), brightness=35.0, spike=0.3, seed=0, **kw):
+    sigma = 1.3
+    sat_xy, sat_flux = [], []
+    for s in streaks:
+        length = float(np.hypot(*(s[-1] - s[0])))
+        sat_xy.append(s)
+        sat_flux.append(brightness * np.sqrt(2 * np.pi) * sigma * (length + 2.5 * sigma))
+    scene = FrameScene(width=kw.get("width", W), height=kw.get("height", H), psf_sigma_px=sigma,
+                       star_xy=stars_xy, star_flux=flux, sat_xy=sat_xy, sat_flux=sat_flux,
+                       spike_angle_rad=spike, elongation_angle_rad=spike, cosmic_rays=0.0)
+    return render_frame(scene, np.random.default_rng(seed))
+
+
+@pytest.fixture
+def field():
+    """Star positions (left frame) over a margin, fluxes mag 11.5-14.5 (DNU): none saturated
+    (a streak through a saturated core is lost, see stages.difference.saturation)."""
+    rng = np.random.default_rng(3)
+    n = 220
+    xy = np.column_stack([rng.uniform(-150, W + 150, n), rng.uniform(-150, H + 150, n)])
+    flux = 1500.0 * 10 ** (-0.4 * (rng.uniform(11.5, 14.5, n) - 12.0))
+    clear = np.ones(n, bool)  # no star on the test streaks: their whole length is detectable
+    for seg in CLEAR:
+        d = np.min(np.hypot(*(xy[:, None, :] - _streak(*seg)[None]).transpose(2, 0, 1)), axis=1)
+        clear &= d > 15
+    return xy[clear], flux[clear]
+
+
+def _on_segment(x, y, seg):
+    p = _streak(*seg, n=400)
+    return float(np.min(np.hypot(p[:, 0] - x, p[:, 1] - y)))
+
+
+T_LR = SimilarityTransform(1.0008, np.radians(25.0), 60.0, -35.0)  # left px -> right px
+CLEAR = [(200, 300, 240, 270), (290, -25, 320, 20), (100, 100, 140, 130), (450, 300, 490, 330),
+         (200, 380, 280, 400), (390, 150, 430, 180)]
+
+
+def _pair(field, left_streaks=(), right_streaks=(), transform=T_LR, **kw):
+    xy, flux = field
+    left = _frame(None, xy, flux, left_streaks, seed=1, spike=0.3, **kw)
+    right = _frame(None, transform.apply(xy), flux, right_streaks, seed=2, spike=1.1, **kw)
+    return left, right, xy
+
+
+def _detect(fg, other, matrix, params=None, **kw):
+    params = params or DetectParams()
+    bg, region = stereo_background(other, matrix, fg.shape, params)
+    return detect_side(fg, bg, region, params, **kw)
+
+
+# -- eq. 16-21: the fast evaluation is the literal rule -------------------------------------
+
+
+def _random_scene(seed, dtype=np.uint8):
+    rng = np.random.default_rng(seed)
+    fg = rng.poisson(5.0, (120, 160)).astype(np.float64)
+    bg = cv2.GaussianBlur(rng.poisson(5.0, (120, 160)).astype(np.float64), (0, 0), 1.0)
+    for img in (fg, bg):
+        for _ in range(25):
+            x, y = rng.integers(0, 160), rng.integers(0, 120)
+            cv2.circle(img, (int(x), int(y)), int(rng.integers(1, 5)), float(rng.uniform(8, 200)),
+                       -1)
+    cv2.line(fg, (20, 20), (90, 60), 40.0, 2)
+    if dtype == np.uint8:
+        return np.clip(fg, 0, 255).astype(np.uint8), np.clip(bg, 0, 255).astype(np.uint8)
+    return (fg * 37 + 900).astype(dtype), (bg * 37 + 880).astype(dtype)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("dtype,mode", [(np.uint8, "paper"), (np.uint8, "noise"),
+                                        (np.uint16, "noise"), (np.float32, "noise")])
+def test_candidate_pixels_equal_the_literal_rule(seed, dtype, mode):
+    fg, bg = _random_scene(seed, dtype)
+    params = DetectParams(threshold_mode=mode)
+    levels = levels_for(fg, bg, params)
+    ref = difference_rule(fg, bg, levels, params)
+    xs, ys, d = candidate_pixels(fg, bg, levels, params)
+    got = np.zeros_like(ref)
+    got[ys, xs] = True
+    assert ref.sum() > 20
+    assert np.array_equal(got, ref)
+    f = fg[ys, xs].astype(float) - levels.fg_offset
+    b = bg[ys, xs].astype(float) - levels.bg_offset
+    assert np.allclose(d, f - b, atol=1e-3)
+
+
+def test_eta_rule_exact_on_every_8bit_value():
+    f, b = np.meshgrid(np.arange(256), np.arange(256), indexing="ij")
+    fg, bg = f.astype(np.uint8), b.astype(np.uint8)
+    params = DetectParams(dilate_radius_px=0, static_threshold_dnu=300)  # no star mask
+    levels = levels_for(fg, bg, params)
+    levels = type(levels)(0.0, 0.0, 300.0, 10.0, "paper")
+    ref = difference_rule(fg, bg, levels, params)
+    xs, ys, _ = candidate_pixels(fg, bg, levels, params)
+    got = np.zeros_like(ref)
+    got[ys, xs] = True
+    assert np.array_equal(got, ref)
+    # and the rule is eq. 16/21: F - B > 0.4 F and > T
+    assert np.array_equal(ref, ((f - b) > 0.4 * f + 1e-9) & ((f - b) > 10))
+
+
+# -- components, merging, shape ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_sparse_labelling_matches_opencv(connectivity):
+    rng = np.random.default_rng(5)
+    img = (rng.random((90, 130)) < 0.25).astype(np.uint8)
+    ys, xs = np.nonzero(img)
+    ours = label_pixels(xs, ys, connectivity)
+    n, cv = cv2.connectedComponents(img, connectivity=connectivity)
+    theirs = cv[ys, xs]
+    assert len(np.unique(ours)) == n - 1
+    # same partition: a bijection between labels
+    pairs = set(zip(ours.tolist(), theirs.tolist(), strict=True))
+    assert len(pairs) == n - 1
+
+
+def test_fragments_closer_than_the_merge_distance_are_one_object():
+    a = np.array([[x, 10] for x in range(0, 20)])
+    b = np.array([[x, 10] for x in range(28, 50)])  # gap of 8 px
+    xy = np.vstack([a, b])
+    lab = label_pixels(xy[:, 0], xy[:, 1])
+    assert len(np.unique(lab)) == 2
+    assert len(np.unique(group_fragments(xy[:, 0], xy[:, 1], lab, 12.0))) == 1
+    assert len(np.unique(group_fragments(xy[:, 0], xy[:, 1], lab, 5.0))) == 2
+
+
+def test_principal_axis_endpoints_and_centre_of_a_drawn_streak():
+    img = np.zeros((200, 200), np.uint8)
+    p0, p1 = np.array([40.0, 150.0]), np.array([160.0, 90.0])
+    cv2.line(img, tuple(int(v) for v in p0), tuple(int(v) for v in p1), 1, 3)
+    ys, xs = np.nonzero(img)
+    lab = label_pixels(xs, ys)
+    t = measure_objects(xs, ys, np.full(len(xs), 20.0), lab, lab, np.zeros(len(xs), bool))
+    assert len(t) == 1
+    c = t.iloc[0]
+    true = np.degrees(np.arctan2(p1[1] - p0[1], p1[0] - p0[0]))
+    assert abs(c.angle_deg - true) < 0.5
+    assert np.hypot(c.x_px - 100, c.y_px - 120) < 0.5
+    assert abs(c.length_px - np.hypot(*(p1 - p0))) < 4.0  # + the line's round caps
+    assert 2.0 < c.width_px < 5.5
+    ends = sorted([(c.x0_px, c.y0_px), (c.x1_px, c.y1_px)])
+    assert np.hypot(*(np.array(ends[0]) - p0)) < 2.5 and np.hypot(*(np.array(ends[1]) - p1)) < 2.5
+    # a hole cut into one half does not pull the centre along the streak
+    hole = (xs > 60) & (xs < 75)
+    t2 = measure_objects(xs[~hole], ys[~hole], np.full((~hole).sum(), 20.0), lab[~hole],
+                         lab[~hole], np.zeros((~hole).sum(), bool))
+    assert np.hypot(t2.iloc[0].x_px - 100, t2.iloc[0].y_px - 120) < 0.5
+
+
+# -- registration -----------------------------------------------------------------------------
+
+
+def test_similarity_is_the_default_and_outliers_are_rejected(field):
+    xy = field[0][:60]
+    rng = np.random.default_rng(0)
+    dst = T_LR.apply(xy) + rng.normal(0, 0.1, xy.shape)
+    dst[:3] += [[30, 0], [0, -12], [5, 5]]  # mismatched stars
+    sim = fit_registration(xy, dst, "similarity")
+    rig = fit_registration(xy, dst, "rigid")
+    assert sim.n_used == 57 and not sim.inliers[:3].any()
+    assert sim.rms_px < 0.2 < rig.rms_px  # 0.08 % scale over 900 px: rigid cannot follow
+    assert isinstance(rig.transform, RigidTransform)
+    assert sim.transform.scale == pytest.approx(1.0008, abs=6e-5)
+
+
+def test_overlap_region_matches_a_brute_force_test():
+    m = SimilarityTransform(1.0, np.radians(30), 200, -50).matrix
+    reg = AffineRegion(m, (300, 400), (300, 400), 4.0)
+    yy, xx = np.mgrid[0:300, 0:400]
+    q = np.column_stack([xx.ravel(), yy.ravel()]) @ m[:, :2].T + m[:, 2]
+    brute = (q[:, 0] >= 4) & (q[:, 0] <= 395) & (q[:, 1] >= 4) & (q[:, 1] <= 295)
+    assert np.array_equal(reg.contains(xx.ravel(), yy.ravel()), brute)
+    assert reg.fraction() == pytest.approx(brute.mean(), abs=0.01)
+
+
+# -- one pair, both sides ---------------------------------------------------------------------
+
+
+def test_streaks_found_on_both_sides_with_their_geometry(field):
+    sl = _streak(200, 300, 240, 270)
+    sr = T_LR.apply(_streak(320, 200, 360, 170))  # parallax: elsewhere among the stars
+    left, right, _ = _pair(field, [sl], [sr])
+    res_l = _detect(left, right, T_LR.matrix)
+    res_r = _detect(right, left, T_LR.inverse().matrix)
+    for res, s in ((res_l, sl), (res_r, sr)):
+        assert len(res.objects) == 1, res.objects
+        c = res.objects.iloc[0]
+        centre = 0.5 * (s[0] + s[-1])
+        true = np.degrees(np.arctan2(*(s[-1] - s[0])[::-1]))
+        assert np.hypot(c.x_px - centre[0], c.y_px - centre[1]) < 1.0
+        assert abs((c.angle_deg - true + 90) % 180 - 90) < 1.5
+        assert 15 < c.mean_dnu < 40 < c.peak_dnu and not c.touches_edge
+
+
+def test_a_streak_cut_by_the_image_edge_is_detected(field):
+    sl = _streak(*CLEAR[1])  # leaves the frame at the top
+    left, right, _ = _pair(field, [sl])
+    t = _detect(left, right, T_LR.matrix).objects
+    assert len(t) == 1 and bool(t.iloc[0].touches_edge)
+    c = t.iloc[0]
+    assert c.bbox_y0 == 0 and c.length_px > 15
+    # the centre of the part in the frame: from the edge to the streak's end
+    t_edge = 25 / 45
+    part = 0.5 * (np.array([290 + 30 * t_edge, 0.0]) + np.array([320.0, 20.0]))
+    assert np.hypot(c.x_px - part[0], c.y_px - part[1]) < 1.0
+
+
+def test_pixels_without_a_warped_counterpart_are_never_candidates(field):
+    shift = SimilarityTransform(1.0, 0.0, 400.0, 0.0)  # the right frame sees left x < 240 only
+    inside, outside = _streak(100, 100, 140, 130), _streak(450, 300, 490, 330)
+    across = _streak(200, 380, 280, 400)  # crosses the edge of the common field
+    left, right, _ = _pair(field, [inside, outside, across], transform=shift)
+    res = _detect(left, right, shift.matrix)
+    assert res.valid_fraction == pytest.approx((240 - 4 - 0.5) / W, abs=0.01)
+    t = res.objects.sort_values("x_px")
+    assert len(t) == 2, t  # nothing where the right frame has no data, nor along its border
+    assert np.hypot(t.iloc[0].x_px - 120, t.iloc[0].y_px - 115) < 1.0
+    assert not t.iloc[0].touches_edge
+    assert t.iloc[1].bbox_x1 < 240 and t.iloc[1].touches_edge
+
+
+def test_saturated_star_spikes_and_bleed_trails_are_not_streaks(field):
+    xy, flux = field
+    bright = np.array([[320.0, 240.0], [150.0, 120.0]])
+    xy2 = np.vstack([xy, bright])
+    flux2 = np.concatenate([flux, [1500.0 * 10 ** (-0.4 * (6.0 - 12.0)),
+                                   1500.0 * 10 ** (-0.4 * (8.5 - 12.0))]])
+    beside = _streak(390, 150, 430, 180)  # passes ~90 px from the brightest star
+    left = _frame(None, xy2, flux2, [beside], seed=1, spike=0.3)
+    right = _frame(None, T_LR.apply(xy2), flux2, seed=2, spike=1.1)
+    assert (left == 255).sum() > 100  # saturated, with spikes and a bleed trail
+    res = _detect(left, right, T_LR.matrix)
+    t = res.objects
+    assert len(t) == 1, t
+    assert _on_segment(t.iloc[0].x_px, t.iloc[0].y_px, CLEAR[5]) < 1.0
+    assert t.iloc[0].length_px > 30
+    without = _detect(left, right, T_LR.matrix, DetectParams(saturation_dnu=1e9)).objects
+    assert len(without) >= 3  # what the saturated-star handling removes
+
+
+@pytest.mark.parametrize("dtype", [np.uint16, np.float32])
+def test_16bit_and_float_frames_use_noise_relative_thresholds(field, dtype):
+    sl = _streak(200, 300, 240, 270)
+    left, right, _ = _pair(field, [sl])
+    # a 16-bit camera: another gain and a pedestal; the paper's T = 10 DNU would be meaningless
+    conv = [(img.astype(np.float64) * 40.0 + 2000.0).astype(dtype) for img in (left, right)]
+    t = _detect(conv[0], conv[1], T_LR.matrix,
+                DetectParams(saturation_dnu=255 * 40.0 + 2000.0)).objects
+    assert len(t) == 1
+    assert np.hypot(t.iloc[0].x_px - 220, t.iloc[0].y_px - 285) < 1.0
