@@ -8,7 +8,14 @@ import numpy as np
 import pandas as pd
 from astropy.time import Time
 
-from geometry import Camera, Station, apparent_direction_itrs, parse_tles, propagate_itrs
+from geometry import (
+    Camera,
+    Station,
+    apparent_direction_itrs,
+    parse_tles,
+    propagate_teme,
+    teme_to_itrs_matrices,
+)
 from geometry.orbits import C_KM_S, EARTH_ROTATION_RAD_S, Tle
 from schemas import get_artifact
 
@@ -65,17 +72,43 @@ def predict_pairs(tles: list[Tle], pairs: list[PairCameras], o_l, o_r, *,
     classes = np.array([orbit_class(t) for t in tles], dtype=object)
     sats = [t.satrec() for t in tles]
     order = sorted(range(len(pairs)), key=lambda k: pairs[k].t_mid)
+    block_pairs = max(block_pairs, 1)
+    blocks = [[pairs[k] for k in order[b0:b0 + block_pairs]]
+              for b0 in range(0, len(order), block_pairs)]
+    # every time of the night (pairs, then block middles): one TEME -> ITRS evaluation
+    ns = np.array([p.t_mid.value for b in blocks for p in b], dtype=np.int64)
+    mids, k = [], 0
+    for b in blocks:
+        mids.append(ns[k] + (ns[k + len(b) - 1] - ns[k]) // 2)
+        k += len(b)
+    all_ns = np.concatenate([ns, np.array(mids, dtype=np.int64)])
+    all_times = Time(all_ns.astype("datetime64[ns]"), scale="utc")
+    t_pairs = all_times[:len(ns)]
+    t_mid_blocks = all_times[len(ns):]
+    M, Mdot = teme_to_itrs_matrices(all_times, with_rate=True)
+
+    def itrs(sel, tsel):
+        """ITRS states (n_sat, n_time, 3) of satellites ``sel`` at the times ``tsel``."""
+        teme = propagate_teme(sel, all_times[tsel])
+        m, md = M[tsel], Mdot[tsel]
+        r = np.einsum("tij,stj->sti", m, teme.position_km)
+        v = (np.einsum("tij,stj->sti", m, teme.velocity_km_s)
+             + np.einsum("tij,stj->sti", md, teme.position_km))
+        return r, v
+
     out = []
-    for b0 in range(0, len(order), max(block_pairs, 1)):
-        block = [pairs[k] for k in order[b0:b0 + block_pairs]]
+    first = 0
+    for bi, block in enumerate(blocks):
+        tsel = np.arange(first, first + len(block))
+        first += len(block)
         cams = [(p, c) for p in block for c in (p.cam_left, p.cam_right) if c is not None]
         if not cams:
             continue
-        times = Time([p.t_mid.to_datetime64() for p in block], scale="utc")
-        t_c = times[0] + (times[-1] - times[0]) / 2
+        times = t_pairs[tsel]
+        t_c = t_mid_blocks[bi]
         half_span = float(max(abs((times - t_c).sec))) + 1.0
-        coarse = propagate_itrs(sats, t_c)
-        X, V = coarse.position_km[:, 0], coarse.velocity_km_s[:, 0]
+        r_c, v_c = itrs(sats, np.array([len(t_pairs) + bi]))
+        X, V = r_c[:, 0], v_c[:, 0]
         L = X - o_l
         rng = np.linalg.norm(L, axis=-1)
         speed = np.linalg.norm(V, axis=-1)
@@ -92,10 +125,10 @@ def predict_pairs(tles: list[Tle], pairs: list[PairCameras], o_l, o_r, *,
         idx = np.flatnonzero(keep)
         if not len(idx):
             continue
-        fine = propagate_itrs([sats[k] for k in idx], times)
+        fine_r, fine_v = itrs([sats[k] for k in idx], tsel)
         for ti, p in enumerate(block):
-            Xk = fine.position_km[:, ti]
-            Vk = fine.velocity_km_s[:, ti]
+            Xk = fine_r[:, ti]
+            Vk = fine_v[:, ti]
             good = np.isfinite(Xk[:, 0])
             if not good.any():
                 continue

@@ -8,6 +8,7 @@ pair: ranged or not, with the reason) and ``triangulation_matches`` (every coupl
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from geometry import Camera, Station
+from geometry.orbits import EARTH_ROTATION_RAD_S
 from schemas import get_artifact
 
 from ..base import Connection, Stage, param, register_stage
@@ -69,6 +71,12 @@ def sigma_calibration_px(row, floor: float) -> float:
     if rms is None or not np.isfinite(rms) or used is None or used <= 0:
         return float(floor)
     return float(max(floor, rms / np.sqrt(max(int(used) - 3, 1))))
+
+
+def _rz(angle: float) -> np.ndarray:
+    """Active rotation about the ITRS z axis."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 _CACHE: dict[tuple, pd.DataFrame] = {}
@@ -170,6 +178,12 @@ class TriangulateStage(Stage):
         (row_l, st_l), (row_r, st_r) = sides["left"], sides["right"]
         cam_l = camera_from_row(row_l, st_l.camera.width_px, st_l.camera.height_px)
         cam_r = camera_from_row(row_r, st_r.camera.width_px, st_r.camera.height_px)
+        dt = float(pair.dt_s) if np.isfinite(pair.dt_s) else 0.0
+        if dt:
+            # a star-tracking camera turns with the sky: in ITRS, R(t) = R(t_mid) Rz(w (t -
+            # t_mid)). The right streak's point matched to the left centroid was seen at the
+            # left mid-exposure, dt before the right one: map it with the right R of that time.
+            cam_r = dataclasses.replace(cam_r, R=cam_r.R @ _rz(-EARTH_ROTATION_RAD_S * dt))
         o_l = Station(st_l.id, st_l.lat_deg, st_l.lon_deg, st_l.height_m).itrs_km
         o_r = Station(st_r.id, st_r.lat_deg, st_r.lon_deg, st_r.height_m).itrs_km
         sig_l = sigma_calibration_px(row_l, c.sigma_cal_floor_px)
@@ -190,7 +204,6 @@ class TriangulateStage(Stage):
         right = Blobs.from_frame(mine[mine.side == "right"].sort_values("blob_id"), c.centroid)
         status.update(n_left=len(left), n_right=len(right))
         exptime = next((s.exptime_s for s in manifest.schedule if s.region == pair.region), 5.0)
-        dt = float(pair.dt_s) if np.isfinite(pair.dt_s) else 0.0
         res = match_pair(left, right, cam_l, o_l, cam_r, o_r, self.match_params(exptime),
                          sigma_cal_left_px=sig_l, sigma_cal_right_px=sig_r, dt_s=dt)
         det = res.detections
