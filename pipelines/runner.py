@@ -179,7 +179,9 @@ class ArchiveIO(StageIO):
 
 
 def _params(stage: Stage) -> dict[str, Any]:
-    return dict(sorted(dataclasses.asdict(stage.config).items()))
+    """The config as the record stores it (JSON types: a tuple compares equal as a list)."""
+    values = dict(sorted(dataclasses.asdict(stage.config).items()))
+    return json.loads(json.dumps(values, default=str))
 
 
 def _is_current(record: dict | None, stage: Stage, params: dict, inputs: list[dict],

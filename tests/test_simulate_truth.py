@@ -171,3 +171,13 @@ def test_pair_frames_share_their_nominal_exposure_times(small_night):
     for a, b in zip(left, right, strict=True):
         ha, hb = read_raw_frame(a.path)[1], read_raw_frame(b.path)[1]
         assert ha.date_obs == hb.date_obs and ha.region == hb.region
+
+
+def test_mount_slips_persist_from_frame_to_frame():
+    sc = get_scenario("small").with_(jump_probability=0.3, jump_px=40.0, jitter_px=0.0,
+                                     drift_px_per_min=0.0)
+    plan = _Night(sc, 4, None)
+    offsets = np.array([plan.offset(0, "SAO54449", k, 0.0) for k in range(len(plan.starts))])
+    steps = np.hypot(*np.diff(offsets, axis=0).T)
+    assert np.sum(steps > 1e-9) >= 1  # some slips happened
+    assert np.sum(steps < 1e-9) >= len(steps) // 3  # and between them the pointing holds

@@ -185,3 +185,21 @@ def test_a_file_the_stage_depends_on_reruns_it_when_it_changes(archive, monkeypa
     extra.write_text("v2")
     result = run_stage(ToyStage(), archive, NIGHT)
     assert result.status == "ran" and ToyStage.calls == 2
+
+
+def test_tuple_parameters_are_current_after_a_round_trip_through_the_record(archive):
+    import pandas as pd
+
+    @dataclasses.dataclass(frozen=True)
+    class TupleConfig:
+        window: tuple = (7, 7)
+
+    class TupleStage(ToyStage):
+        name = "toy-tuple"
+        Config = TupleConfig
+
+        def run_night(self, io):
+            io.write("lines", pd.DataFrame({"line_no": [0], "text": ["x"], "weight": [1.0]}))
+
+    run_stage(TupleStage(), archive, NIGHT)
+    assert run_stage(TupleStage(), archive, NIGHT).status == "skipped"

@@ -203,6 +203,12 @@ class _Night:
             self.starts += [(region, a + k * sc.cadence_s * u.s) for k in range(max(n, 0))]
         if sc.max_pairs is not None:
             self.starts = self.starts[:sc.max_pairs]
+        counts: dict[str, int] = {}
+        self.region_index = []
+        for region, _ in self.starts:
+            self.region_index.append(counts.get(region, 0))
+            counts[region] = counts.get(region, 0) + 1
+        self._slips: dict[tuple[int, str], np.ndarray] = {}
 
     # -- stars --------------------------------------------------------------------------------
     def _stars(self) -> None:
@@ -250,15 +256,23 @@ class _Night:
                                       "gradient_angle": rng.uniform(0, 2 * np.pi)})
 
     def offset(self, si: int, region: str, seq: int, t_from_region_start_s: float) -> np.ndarray:
-        """Pointing offset (px) of a frame: initial offset, drift, jumps, jitter."""
+        """Pointing offset (px) of a frame: initial offset, drift, mount slips, jitter.
+
+        A slip (probability ``jump_probability`` per frame) moves the pointing for good: the
+        offset carries the sum of all slips so far in the region's sequence of frames.
+        """
         sc = self.sc
-        rng = self.rng(_S_POINTING, si, 1000 + sc.regions.index(region))
-        k = seq + 1
-        jumps = rng.random(k) < sc.jump_probability
-        steps = rng.normal(0, sc.jump_px / 2, (k, 2)) * jumps[:, None]
+        key = (si, region)
+        if key not in self._slips:
+            n = sum(1 for r, _ in self.starts if r == region)
+            rng = self.rng(_S_POINTING, si, 1000 + sc.regions.index(region))
+            happens = rng.random(n) < sc.jump_probability
+            steps = rng.normal(0, sc.jump_px / 2, (n, 2)) * happens[:, None]
+            self._slips[key] = np.cumsum(steps, axis=0)
+        k = self.region_index[seq]
         jitter = self.rng(_S_FRAME, si, seq).normal(0, sc.jitter_px, 2)
-        return (self.offset0[si, region] + self.drift[si, region] * t_from_region_start_s
-                + steps.sum(axis=0) + jitter)
+        return (self.offset0[key] + self.drift[key] * t_from_region_start_s
+                + self._slips[key][k] + jitter)
 
 
 def _class_of(tle: Tle) -> str:
