@@ -12,34 +12,48 @@ import json
 
 from schemas import Archive, read_table
 
-__all__ = ["register"]
+__all__ = ["register", "report_summary", "format_summary"]
+
+
+def report_summary(archive: Archive, night: str) -> dict:
+    """The night's per-object summary, as ``skyrange report --json`` prints it."""
+    from stages.report import report_json
+
+    objects = read_table("report_objects", archive.path("report_objects", night=night))
+    frames = read_table("report_frames", archive.path("report_frames", night=night))
+    return report_json(objects.to_pandas(), frames.to_pandas())
+
+
+def format_summary(summary: dict) -> str:
+    """The Table-2-style text of a report summary."""
+    def f(v, fmt):
+        return format(v, fmt) if v is not None else "-"
+
+    lines = [f"  {'object':28s} {'class':5s} {'vis':>4s} {'det':>4s} {'rate':>6s} "
+             f"{'pred km':>10s} {'err km':>8s} {'mae km':>8s}"]
+    for o in summary["objects"]:
+        lines.append(f"  {o['name'][:28]:28s} {o['class']:5s} {o['frames_visible']:4d} "
+                     f"{o['frames_detected']:4d} {f(o['detection_rate'], '6.1%')} "
+                     f"{f(o['mean_predicted_range_km'], '10.1f')} "
+                     f"{f(o['mean_error_km'], '8.1f')} {f(o['mae_km'], '8.1f')}")
+    lines.append(f"  false detections: {summary['false_detections']}")
+    return "\n".join(lines)
 
 
 def _run(args: argparse.Namespace) -> int:
     from pipelines.runner import run_stage
-    from stages.report import ReportStage, report_json
+    from stages.report import ReportStage
 
     archive = Archive(args.archive)
     night = args.night
     result = run_stage(ReportStage(), archive, night, force=args.force)
-    objects = read_table("report_objects", archive.path("report_objects", night=night))
-    frames = read_table("report_frames", archive.path("report_frames", night=night))
-    summary = report_json(objects.to_pandas(), frames.to_pandas())
+    summary = report_summary(archive, night)
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
     print(f"night {night}: report {result.status} -> "
           f"{archive.path('report_html', night=night)}")
-    print(f"  {'object':28s} {'class':5s} {'vis':>4s} {'det':>4s} {'rate':>6s} "
-          f"{'pred km':>10s} {'err km':>8s} {'mae km':>8s}")
-    for o in summary["objects"]:
-        def f(v, fmt):
-            return format(v, fmt) if v is not None else "-"
-        print(f"  {o['name'][:28]:28s} {o['class']:5s} {o['frames_visible']:4d} "
-              f"{o['frames_detected']:4d} {f(o['detection_rate'], '6.1%')} "
-              f"{f(o['mean_predicted_range_km'], '10.1f')} {f(o['mean_error_km'], '8.1f')} "
-              f"{f(o['mae_km'], '8.1f')}")
-    print(f"  false detections: {summary['false_detections']}")
+    print(format_summary(summary))
     return 0
 
 
