@@ -107,3 +107,51 @@ def test_acceptance_sweep(case, tmp_path):
     for cls in ("MEO", "HEO", "GEO"):
         if ev[cls]["n"] >= 10:
             assert ev[cls]["within_2sigma"] >= 0.9
+
+
+@pytest.mark.slow
+def test_real_chain_on_rendered_frames(tmp_path):
+    """Rendered frames -> pair -> catalog -> calibrate (issue 4) -> difference (issue 5) ->
+    predict -> triangulate -> report, on the short paper night with the real element sets;
+    and the same night with the true rotations instead of the calibration (what calibration
+    costs). Rates are reported overall and given a candidate on both sides (this stage's part).
+    """
+    import shutil
+
+    from triangulate_standin import write_standin_calibrations
+
+    from pipelines.runner import run_stage
+    from pipelines.simulate import simulate_night
+    from schemas import Archive
+    from stages.base import STAGES
+
+    archive = Archive(tmp_path / "a")
+    night = "ps"
+    simulate_night(archive, short_paper_scenario(40.0), seed=5, night=night,
+                   tle_path=TLE if TLE.exists() else None, workers=2)
+    for name in ("pair", "catalog", "calibrate", "difference", "predict", "triangulate",
+                 "report"):
+        run_stage(STAGES[name](), archive, night)
+    ev = evaluate(archive, night)
+    truth_r = Archive(tmp_path / "b")
+    shutil.copytree(archive.night_dir(night), truth_r.night_dir(night))
+    for name in ("calibrate", "difference", "predict", "triangulate", "report"):
+        shutil.rmtree(truth_r.stage_dir(night, name))
+    write_standin_calibrations(truth_r, night)
+    for name in ("difference", "predict", "triangulate", "report"):
+        run_stage(STAGES[name](), truth_r, night)
+    ev_true = evaluate(truth_r, night)
+    for label, e in (("real calibration", ev), ("true rotations", ev_true)):
+        print("\n" + _line(label, e))
+        for cls in ("MEO", "HEO"):
+            c = e[cls]
+            print(f"  {cls}: {c['found_with_candidates']}/{c['with_candidates']} detected where "
+                  "differencing gave a candidate on both sides")
+    for e in (ev, ev_true):
+        assert e["false"] == 0 and e["unidentified"] == 0 and e["misidentified"] == 0
+        for cls in ("MEO", "HEO"):
+            c = e[cls]
+            assert c["found_with_candidates"] >= 0.95 * c["with_candidates"]
+            assert np.isnan(c["within_2sigma"]) or c["within_2sigma"] >= 0.9
+        assert e["MEO"]["mae_km"] <= 25
+        assert np.isnan(e["HEO"]["mae_km"]) or e["HEO"]["mae_km"] <= 150

@@ -292,6 +292,7 @@ def evaluate(archive: Archive, night: str) -> dict:
     found = set(zip(comp.pair_id, comp.truth_id, strict=True)) if len(comp) else set()
     both["found"] = [(p, o) in found for p, o in zip(both.pair_id, both.object_id,
                                                      strict=True)]
+    both["candidates"] = _has_candidates(archive, night, both)
     out = {"false": int(comp.truth_id.isna().sum()) if len(comp) else 0,
            "unidentified": int(comp.object_id.isna().sum()) if len(comp) else 0,
            "misidentified": int(((comp.object_id != comp.truth_id) & comp.truth_id.notna()
@@ -305,7 +306,10 @@ def evaluate(archive: Archive, night: str) -> dict:
              (comp.orbit_class == "GEO") if len(comp) else None)):
         t = both[sel_t]
         c = comp[sel_c] if sel_c is not None else comp
+        given = t[t.candidates]
         out[cls] = {"visible": len(t), "found": int(t.found.sum()),
+                    "with_candidates": len(given), "found_with_candidates":
+                    int(given.found.sum()),
                     "rate": float(t.found.mean()) if len(t) else float("nan"),
                     "n": len(c), "mae_km": float(c.error_km.abs().mean()) if len(c) else
                     float("nan"),
@@ -343,3 +347,26 @@ def run_products(archive: Archive, night: str, *, report: bool = True) -> None:
     run_stage(TriangulateStage(), archive, night)
     if report:
         run_stage(ReportStage(), archive, night)
+
+
+def _has_candidates(archive: Archive, night: str, truth: pd.DataFrame) -> np.ndarray:
+    """Per truth row: does each side have a candidate within 5 px of the true streak?"""
+    cand = read_table("candidates", archive.path("candidates", night=night)).to_pandas()
+    by_pair = {k: g for k, g in cand.groupby("pair_id")}
+    out = []
+    for t in truth.itertuples(index=False):
+        g = by_pair.get(t.pair_id)
+        ok = g is not None
+        for side in ("left", "right"):
+            if not ok:
+                break
+            c = g[g.side == side]
+            p0 = np.array([getattr(t, f"{side}_x0"), getattr(t, f"{side}_y0")])
+            p1 = np.array([getattr(t, f"{side}_x1"), getattr(t, f"{side}_y1")])
+            d = p1 - p0
+            q = np.stack([c.x_px.to_numpy(), c.y_px.to_numpy()], axis=1) - p0
+            tt = np.clip(q @ d / max(d @ d, 1e-9), 0, 1)
+            dist = np.hypot(*(q - tt[:, None] * d).T) if len(c) else np.array([np.inf])
+            ok = bool(np.min(dist) < 5.0)
+        out.append(ok)
+    return np.array(out, bool)

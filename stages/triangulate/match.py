@@ -237,34 +237,42 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     sl, sr = _sigma_cal(sigma_cal_left_px), _sigma_cal(sigma_cal_right_px)
     nL, nR = len(left), len(right)
     empty = np.empty(0)
+    z = np.empty(0, dtype=np.int64)
+    nothing = MatchResult(z, z, empty, empty, empty, empty, empty, empty, empty,
+                          np.empty(0, dtype=object), empty, empty, empty, np.empty((0, 3)),
+                          empty, np.empty(0, dtype=object))
     if nL == 0 or nR == 0:
-        z = np.empty(0, dtype=np.int64)
-        return MatchResult(z, z, empty, empty, empty, empty, empty, empty, empty,
-                           np.empty(0, dtype=object), empty, empty, empty, np.empty((0, 3)),
-                           empty, np.empty(0, dtype=object))
+        return nothing
     o_l = np.asarray(o_l_km, float)
     o_r = np.asarray(o_r_km, float)
     lr = _Directional(left, right, cam_l, o_l, cam_r, o_r, p, sl, sr, dt_s)
-    rl = _Directional(right, left, cam_r, o_r, cam_l, o_l, p, sr, sl, -dt_s)
     i, j = np.nonzero(lr.near)
     n = len(i)
+    if n == 0:
+        return nothing
+    rl = _Directional(right, left, cam_r, o_r, cam_l, o_l, p, sr, sl, -dt_s)
     # left-to-right points, triangulated
     xl, yl = lr.xa[i, j], lr.ya[i, j]
     xr, yr = lr.xb[i, j], lr.yb[i, j]
-    tri = triangulate(cam_l, o_l, xl, yl, cam_r, o_r, xr, yr, refine=p.refine)
     # right-to-left points for the same couples (rl is indexed [right, left])
     xr2, yr2 = rl.xa[j, i], rl.ya[j, i]
     xl2, yl2 = rl.xb[j, i], rl.yb[j, i]
-    tri2 = triangulate(cam_l, o_l, xl2, yl2, cam_r, o_r, xr2, yr2, refine=p.refine)
+    e = lr.e[i]
+    # one call: the left-to-right points, the right-to-left points, and the left-to-right
+    # points with the right one moved 1 px along the epipolar line (km per px of disparity)
+    every = triangulate(cam_l, o_l, np.concatenate([xl, xl2, xl]),
+                        np.concatenate([yl, yl2, yl]), cam_r, o_r,
+                        np.concatenate([xr, xr2, xr + e[:, 0]]),
+                        np.concatenate([yr, yr2, yr + e[:, 1]]), refine=p.refine)
+    tri = type(every)(*(v[:n] for v in every))
+    tri2 = type(every)(*(v[n:2 * n] for v in every))
+    km_per_px = np.abs(every.range_left_km[2 * n:] - tri.range_left_km)
     rng1, rng2 = tri.range_left_km, tri2.range_left_km
     in_gate = (rng1 >= p.range_min_km) & (rng1 <= p.range_max_km)
     in_gate2 = (rng2 >= p.range_min_km) & (rng2 <= p.range_max_km)
     # rough sigmas for the symmetric check (disparity px -> km, from the segment's scale)
     sig_disp1 = np.hypot(lr.sig_a[i, j], lr.sig_b[i, j])
     sig_disp2 = np.hypot(rl.sig_a[j, i], rl.sig_b[j, i])
-    e = lr.e[i]
-    shifted = triangulate(cam_l, o_l, xl, yl, cam_r, o_r, xr + e[:, 0], yr + e[:, 1])
-    km_per_px = np.abs(shifted.range_left_km - tri.range_left_km)
     tol = p.symmetric_k * np.hypot(sig_disp1, sig_disp2) * km_per_px + p.symmetric_floor_km
     overlay_ok = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
                           rng1, p.max_overlay_px + 3 * np.hypot(sl, sr))
@@ -292,6 +300,7 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
         for k in ok:
             if (i[k], j[k]) not in chosen:
                 outcome[k] = "outcompeted"
+    _drop_fragments(left, right, i, j, outcome, lr.sig_b[i, j])
     sigma = np.full(n, np.nan)
     det = np.flatnonzero(outcome == "detection")
     if len(det):
@@ -331,3 +340,26 @@ def _overlay(A: Blobs, B: Blobs, i, j, elong_a, elong_b, cam_a, o_a, cam_b, o_b,
     good = (np.maximum(*perp) <= tol_px) & (overlap >= -tol_px)
     ok[k] = np.where(np.isfinite(perp[0]) & np.isfinite(perp[1]), good, True)
     return ok
+
+
+def _collinear(blobs: Blobs, a: int, b: int, tol_px: float = 3.0, gap_px: float = 30.0) -> bool:
+    """Is blob b another piece of the streak of blob a: on a's axis, beside it (pieces of one
+    streak do not overlap; overlapping collinear streaks are two objects), within reach?"""
+    dx, dy = blobs.x[b] - blobs.x[a], blobs.y[b] - blobs.y[a]
+    across = abs(dx * -blobs.uy[a] + dy * blobs.ux[a])
+    along = abs(dx * blobs.ux[a] + dy * blobs.uy[a])
+    half = (blobs.length[a] + blobs.length[b]) / 2
+    return bool(across <= tol_px and half - tol_px <= along <= half + gap_px)
+
+
+def _drop_fragments(left: Blobs, right: Blobs, i, j, outcome, sigma_px) -> None:
+    """Detections made of pieces of the same streaks on both sides (differencing cut a streak
+    where a star's mask crosses it) are one object: keep the best conditioned one."""
+    det = [k for k in np.flatnonzero(outcome == "detection")]
+    det.sort(key=lambda k: (sigma_px[k], -left.length[i[k]] - right.length[j[k]]))
+    kept: list[int] = []
+    for k in det:
+        if any(_collinear(left, i[q], i[k]) and _collinear(right, j[q], j[k]) for q in kept):
+            outcome[k] = "fragment of another detection"
+        else:
+            kept.append(k)
