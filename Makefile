@@ -36,7 +36,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -q -m "" 
+	$(BIN)/python -m pytest -q -m "not bench"
 
 bench: $(STAMP)
 	$(BIN)/python -m pytest -q -s -m bench
