@@ -126,15 +126,29 @@ def test_colocated_geo_streaks_are_assigned_one_to_one(paper_feleacu, paper_mari
     assert np.all(np.abs(res.range_left_km[det] - np.linalg.norm(geo - o_l)) < 60)
 
 
-def test_a_streak_cut_in_two_on_both_sides_is_one_detection(paper_stereo_rig):
+def test_a_streak_cut_in_two_on_both_sides_gives_two_detections_of_one_object(
+        paper_stereo_rig):
+    import pandas as pd
+
     rig = paper_stereo_rig
-    (l0, l1), (r0, r1) = _streak(rig, rig["target"], _rig_velocity(rig, 30.0))
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
     l0, l1, r0, r1 = (np.asarray(v) for v in (l0, l1, r0, r1))
     left = _blobs([(l0, l0 + 0.45 * (l1 - l0)), (l0 + 0.55 * (l1 - l0), l1)])
     right = _blobs([(r0, r0 + 0.6 * (r1 - r0)), (r0 + 0.7 * (r1 - r0), r1)])
     res = match_pair(left, right, rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
-    assert len(res.detections) == 1
-    assert "fragment of another detection" in set(res.outcome)
+    det = res.detections
+    assert len(det) == 2  # each piece is a valid measurement (at its own instant)
+    rng = np.linalg.norm(X - rig["o_l"])
+    assert np.all(np.abs(res.range_left_km[det] - rng) < 2)
+    xl, yl, _ = rig["cam_l"].project_points(X, rig["o_l"])
+    xr, yr, _ = rig["cam_r"].project_points(X, rig["o_r"])
+    pred = pd.DataFrame({"object_id": ["a"], "x_left_px": [float(xl)], "y_left_px": [float(yl)],
+                         "x_right_px": [float(xr)], "y_right_px": [float(yr)],
+                         "range_left_lt_km": [rng]})
+    ids = identify(res.x_left[det], res.y_left[det], res.x_right[det], res.y_right[det],
+                   res.range_left_km[det], res.sigma_range_km[det], pred, 79772.22, 79839.6)[0]
+    assert list(ids) == ["a", "a"]
 
 
 def test_no_candidates_on_one_side(paper_stereo_rig):
@@ -149,7 +163,7 @@ def test_sigma_is_honest_under_pixel_noise(paper_stereo_rig):
     rig = paper_stereo_rig
     rng = np.random.default_rng(3)
     X0 = rig["target"]
-    p = MatchParams(sigma_axis_px=0.15, sigma_centroid_px=1.0)
+    p = MatchParams(sigma_axis_px=0.15, sigma_centroid_px=1.0)  # the noise below
     z = []
     for _ in range(200):
         X = X0 + rng.normal(0, 30.0, 3)

@@ -27,7 +27,9 @@ def frame_table(predictions: pd.DataFrame, detections: pd.DataFrame,
     pred = predictions.copy()
     pred["in_both"] = pred.in_left & pred.in_right
     det = detections.copy()
-    ident = det[det.object_id.notna()]
+    # one measurement per pair and object: pieces of one streak give several, keep the best
+    ident = det[det.object_id.notna()].sort_values(["pair_id", "object_id", "sigma_range_km"])
+    ident = ident.drop_duplicates(["pair_id", "object_id"])
     meas = ident[["pair_id", "object_id", "range_left_km", "sigma_range_km"]].rename(
         columns={"range_left_km": "measured_km"})
     merged = pred.merge(meas, on=["pair_id", "object_id"], how="left")

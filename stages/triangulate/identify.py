@@ -61,4 +61,13 @@ def identify(x_left, y_left, x_right, y_right, range_km, sigma_km, pred, focal_l
     for r, c in zip(rows, cols, strict=True):
         if ok[r, c]:
             ids[r], dl[r], dr[r], de[r] = names[c], a_l[r, c], a_r[r, c], err[r, c]
+    # a detection left over within the gates of an object already identified in the pair is
+    # another piece of it (differencing cut the streak on both sides where a star crosses it)
+    taken = {c for r, c in zip(rows, cols, strict=True) if ok[r, c]}
+    for r in range(n):
+        if ids[r] is None:
+            cands = [c for c in sorted(taken) if ok[r, c]]
+            if cands:
+                c = min(cands, key=lambda c: cost[r, c])
+                ids[r], dl[r], dr[r], de[r] = names[c], a_l[r, c], a_r[r, c], err[r, c]
     return ids, dl, dr, de

@@ -49,7 +49,7 @@ class MatchParams:
     max_angle_diff_deg: float = 20.0
     min_length_ratio: float = 0.4
     min_axis_length_px: float = 6.0
-    sigma_axis_px: float = 0.15
+    sigma_axis_px: float = 0.1
     sigma_centroid_px: float = 1.0
     sigma_point_px: float = 0.7
     max_overlay_px: float = 1.0
@@ -270,10 +270,13 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     rng1, rng2 = tri.range_left_km, tri2.range_left_km
     in_gate = (rng1 >= p.range_min_km) & (rng1 <= p.range_max_km)
     in_gate2 = (rng2 >= p.range_min_km) & (rng2 <= p.range_max_km)
-    # rough sigmas for the symmetric check (disparity px -> km, from the segment's scale)
+    # symmetric check: both directions see the same two streaks, so their errors are largely
+    # common; the better conditioned direction's disparity sigma sets the tolerance (a
+    # direction that had to fall back to a poorly conditioned match does not widen it)
     sig_disp1 = np.hypot(lr.sig_a[i, j], lr.sig_b[i, j])
     sig_disp2 = np.hypot(rl.sig_a[j, i], rl.sig_b[j, i])
-    tol = p.symmetric_k * np.hypot(sig_disp1, sig_disp2) * km_per_px + p.symmetric_floor_km
+    tol = (p.symmetric_k * np.minimum(sig_disp1, sig_disp2) * km_per_px
+           + p.symmetric_floor_km)
     overlay_ok = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
                           rng1, p.max_overlay_px + 3 * np.hypot(sl, sr))
     outcome = np.full(n, "", dtype=object)
@@ -287,6 +290,14 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
         (~in_gate2, "right-to-left range out of gate"),
         (~(np.abs(rng1 - rng2) <= tol), "right-to-left range disagrees"),
     ]
+    # a streak cut by the image edge has its centroid elsewhere on the track than the other
+    # side's: the right-to-left match of the centroids then has no counterpart to find. The
+    # left-to-right match (axis through the whole visible streak) still holds; the overlay and
+    # gate checks stand in for the symmetric one.
+    clipped = left.edge[i] | right.edge[j]
+    for k, (bad, why) in enumerate(checks):
+        if "right-to-left" in why:
+            checks[k] = (bad & ~clipped, why)
     for bad, why in reversed(checks):  # the first failed check names the outcome
         outcome[bad] = why
     ok = np.flatnonzero(outcome == "detection")
@@ -300,7 +311,6 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
         for k in ok:
             if (i[k], j[k]) not in chosen:
                 outcome[k] = "outcompeted"
-    _drop_fragments(left, right, i, j, outcome, lr.sig_b[i, j])
     sigma = np.full(n, np.nan)
     det = np.flatnonzero(outcome == "detection")
     if len(det):
@@ -341,25 +351,3 @@ def _overlay(A: Blobs, B: Blobs, i, j, elong_a, elong_b, cam_a, o_a, cam_b, o_b,
     ok[k] = np.where(np.isfinite(perp[0]) & np.isfinite(perp[1]), good, True)
     return ok
 
-
-def _collinear(blobs: Blobs, a: int, b: int, tol_px: float = 3.0, gap_px: float = 30.0) -> bool:
-    """Is blob b another piece of the streak of blob a: on a's axis, beside it (pieces of one
-    streak do not overlap; overlapping collinear streaks are two objects), within reach?"""
-    dx, dy = blobs.x[b] - blobs.x[a], blobs.y[b] - blobs.y[a]
-    across = abs(dx * -blobs.uy[a] + dy * blobs.ux[a])
-    along = abs(dx * blobs.ux[a] + dy * blobs.uy[a])
-    half = (blobs.length[a] + blobs.length[b]) / 2
-    return bool(across <= tol_px and half - tol_px <= along <= half + gap_px)
-
-
-def _drop_fragments(left: Blobs, right: Blobs, i, j, outcome, sigma_px) -> None:
-    """Detections made of pieces of the same streaks on both sides (differencing cut a streak
-    where a star's mask crosses it) are one object: keep the best conditioned one."""
-    det = [k for k in np.flatnonzero(outcome == "detection")]
-    det.sort(key=lambda k: (sigma_px[k], -left.length[i[k]] - right.length[j[k]]))
-    kept: list[int] = []
-    for k in det:
-        if any(_collinear(left, i[q], i[k]) and _collinear(right, j[q], j[k]) for q in kept):
-            outcome[k] = "fragment of another detection"
-        else:
-            kept.append(k)

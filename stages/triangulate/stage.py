@@ -42,10 +42,10 @@ class TriangulateConfig:
     min_length_ratio: float = param(0.4, "shortest/longest streak length, unless one is cut by "
                                          "the image edge")
     min_axis_length_px: float = param(6.0, "shorter blobs have no elongation axis (point match)")
-    sigma_axis_px: float = param(0.15, "1-sigma position of a streak's axis across it [px]")
+    sigma_axis_px: float = param(0.1, "1-sigma position of a streak's axis across it [px]")
     sigma_centroid_px: float = param(1.0, "1-sigma centroid position along a streak [px]")
     sigma_point_px: float = param(0.7, "1-sigma position of a point-like blob [px]")
-    sigma_cal_floor_px: float = param(0.1, "least pointing uncertainty of a calibration [px]")
+    sigma_cal_floor_px: float = param(0.05, "least pointing uncertainty of a calibration [px]")
     symmetric_k: float = param(5.0, "left-right and right-left ranges agree within k sigma")
     symmetric_floor_km: float = param(5.0, "... plus this [km]")
     refine: bool = param(False, "refine triangulated points on the reprojection error")
@@ -106,7 +106,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "1"
+    version = "2"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
