@@ -1,0 +1,129 @@
+"""The night pipeline end to end on a simulated night: parallel, deterministic, resumable."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pipelines.executors import make_executor
+from pipelines.night import run_nights
+from schemas import Archive
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _outputs(archive: Archive, night: str) -> dict[str, bytes]:
+    """Every stage output of a night (not the provenance records, which carry times)."""
+    night_dir = archive.night_dir(night)
+    skip = {"raw", "truth"}
+    return {p.relative_to(night_dir).as_posix(): p.read_bytes()
+            for p in sorted(night_dir.rglob("*"))
+            if p.is_file() and p.parts[len(night_dir.parts)] not in skip
+            and p.name not in ("_provenance.json", "run.log")
+            and p.parent != night_dir}
+
+
+@pytest.fixture(scope="module")
+def serial_run(small_night, tmp_path_factory):
+    src, night = small_night
+    archive = Archive(tmp_path_factory.mktemp("serial") / "archive")
+    shutil.copytree(src.night_dir(night), archive.night_dir(night))
+    (report,) = run_nights(archive, [night])
+    assert report.error is None
+    return archive, night, report
+
+
+def _copy(small_night, dest) -> tuple[Archive, str]:
+    src, night = small_night
+    archive = Archive(dest)
+    shutil.copytree(src.night_dir(night), archive.night_dir(night))
+    return archive, night
+
+
+def test_the_night_runs_every_stage_and_finds_the_satellite(serial_run):
+    archive, night, report = serial_run
+    assert [r.status for r in report.results] == ["ran"] * len(report.results)
+    assert {"pair", "catalog", "calibrate", "difference", "triangulate", "predict",
+            "report"} <= {r.stage for r in report.results}
+    assert report.summary["tables"]["detections"] >= 8
+
+
+def test_two_dask_workers_write_the_same_bytes_as_one(serial_run, small_night, tmp_path):
+    archive, night, _ = serial_run
+    two, _ = _copy(small_night, tmp_path / "two")
+    with make_executor(workers=2) as executor:
+        (report,) = run_nights(two, [night], executor=executor)
+    assert report.error is None
+    assert _outputs(two, night) == _outputs(archive, night)
+
+
+def test_a_second_run_skips_everything(serial_run):
+    archive, night, _ = serial_run
+    (report,) = run_nights(archive, [night])
+    assert {r.status for r in report.results} == {"skipped"}
+
+
+def test_a_changed_input_reruns_only_the_stages_downstream_of_it(small_night, tmp_path):
+    archive, night = _copy(small_night, tmp_path / "a")
+    run_nights(archive, [night])
+    tle = archive.path("tle", night=night)
+    tle.write_text(tle.read_text().replace("GPS TEST", "GPS RENAMED"))
+    (report,) = run_nights(archive, [night])
+    ran = {r.stage for r in report.results if r.status == "ran"}
+    assert ran == {"predict", "triangulate", "report"}
+
+
+def test_a_change_that_changes_no_output_stops_where_it_stops(small_night, tmp_path):
+    archive, night = _copy(small_night, tmp_path / "a")
+    run_nights(archive, [night])
+    tle = archive.path("tle", night=night)
+    tle.write_text(tle.read_text() + "\n")  # same element sets: same predictions
+    (report,) = run_nights(archive, [night])
+    assert {r.stage for r in report.results if r.status == "ran"} == {"predict"}
+
+
+def test_make_night_redoes_only_what_changed(small_night, tmp_path):
+    archive, night = _copy(small_night, tmp_path / "a")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    cmd = ["make", "-s", "-C", str(REPO), "night", f"NIGHT={night}",
+           f"ARCHIVE={archive.root}", "WORKERS=1"]
+    first = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    assert "calibrate: ran" in first.stdout
+    second = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True)
+    assert "calibrate: skipped" in second.stdout and ": ran" not in second.stdout
+
+
+_RUN = """
+import sys
+from pipelines.night import run_nights
+from schemas import Archive
+(report,) = run_nights(Archive(sys.argv[1]), [sys.argv[2]])
+sys.exit(1 if report.error else 0)
+"""
+
+
+def test_a_night_killed_with_sigkill_resumes_to_the_same_bytes(serial_run, small_night,
+                                                              tmp_path):
+    archive, night, _ = serial_run
+    killed, _ = _copy(small_night, tmp_path / "killed")
+    parts = killed.stage_dir(night, "calibrate") / "_parts"
+    proc = subprocess.Popen([sys.executable, "-c", _RUN, str(killed.root), night])
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(parts.rglob("*.pkl")):
+        if proc.poll() is not None:
+            break
+        time.sleep(0.02)
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    (report,) = run_nights(killed, [night])
+    assert report.error is None
+    assert _outputs(killed, night) == _outputs(archive, night)
+    assert not list(killed.night_dir(night).rglob("*.tmp"))
