@@ -135,9 +135,9 @@ def test_real_chain_on_rendered_frames(tmp_path):
     ev = evaluate(archive, night)
     truth_r = Archive(tmp_path / "b")
     shutil.copytree(archive.night_dir(night), truth_r.night_dir(night))
-    for name in ("calibrate", "difference", "predict", "triangulate", "report"):
+    for name in ("difference", "predict", "triangulate", "report"):
         shutil.rmtree(truth_r.stage_dir(night, name))
-    write_standin_calibrations(truth_r, night)
+    write_standin_calibrations(truth_r, night)  # over the calibrate stage's (star matches stay)
     for name in ("difference", "predict", "triangulate", "report"):
         run_stage(STAGES[name](), truth_r, night)
     ev_true = evaluate(truth_r, night)

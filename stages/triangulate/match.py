@@ -53,6 +53,9 @@ class MatchParams:
     sigma_centroid_px: float = 1.0
     sigma_point_px: float = 0.7
     max_overlay_px: float = 1.0
+    max_point_offset_sigmas: float = 3.0
+    max_brightness_ratio: float = 3.0
+    max_sigma_range_frac: float = 0.05
     symmetric_k: float = 5.0
     symmetric_floor_km: float = 5.0
     refine: bool = False
@@ -75,6 +78,7 @@ class Blobs:
     length: np.ndarray
     width: np.ndarray
     edge: np.ndarray  # touches the image edge
+    brightness: np.ndarray | None = None  # mean DNU (NaN: unknown)
 
     @classmethod
     def from_frame(cls, df, centroid: str = "geometric") -> Blobs:
@@ -91,7 +95,7 @@ class Blobs:
                    df.x1_px.to_numpy(float), df.y1_px.to_numpy(float),
                    np.nan_to_num(df.length_px.to_numpy(float)),
                    np.nan_to_num(df.width_px.to_numpy(float), nan=1.0),
-                   df.touches_edge.to_numpy(bool))
+                   df.touches_edge.to_numpy(bool), df.mean_dnu.to_numpy(float))
 
     def __len__(self) -> int:
         return len(self.x)
@@ -178,8 +182,10 @@ class _Directional:
         # a centroid moves along the track when pixels are lost: by half the length for a
         # blob cut by the image edge, by about half the length difference otherwise
         loss = 0.5 * np.abs(la - lb)
-        half_a = np.where(A.edge[:, None], la / 2.0, loss)
-        half_b = np.where(B.edge[None, :], lb / 2.0, loss)
+        # (the streak cut by the edge may have lost up to the other side's whole length)
+        whole = np.maximum(la, lb) / 2.0
+        half_a = np.where(A.edge[:, None], whole, loss)
+        half_b = np.where(B.edge[None, :], whole, loss)
         along_a = np.where(elong_a[:, None], np.hypot(p.sigma_centroid_px, half_a),
                            p.sigma_point_px)
         along_b = np.where(elong_b[None, :], np.hypot(p.sigma_centroid_px, half_b),
@@ -217,7 +223,19 @@ class _Directional:
         self.e = e
         self.elong_a, self.elong_b = elong_a, elong_b
         self.near = seg_dist <= p.max_epipolar_px
-        self.crosses = cross <= p.max_crossing_px + 3 * np.hypot(sig_cal_a, sig_cal_b)
+        cal = 3 * np.hypot(sig_cal_a, sig_cal_b)
+        # a point-like blob has no extent to cross: its centroid must lie on the line, within
+        # its own position error
+        point = ~(elong_a[:, None] & elong_b[None, :])
+        point_tol = p.max_point_offset_sigmas * np.sqrt(2) * p.sigma_point_px + cal
+        self.crosses = np.where(point, cross <= np.minimum(point_tol, p.max_crossing_px + cal),
+                                cross <= p.max_crossing_px + cal)
+        # the same object in the same exposure: comparable surface brightness on both sides
+        if A.brightness is not None and B.brightness is not None:
+            ba, bb = A.brightness[:, None], B.brightness[None, :]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio_b = np.maximum(ba, bb) / np.minimum(ba, bb)
+            self.shape_ok &= ~(ratio_b > p.max_brightness_ratio)
 
 
 def _sigma_cal(value: float | None) -> float:
@@ -318,6 +336,9 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
             cam_l, o_l, xl[det], yl[det], cam_r, o_r, xr[det], yr[det],
             sigma_left_px=lr.sig_a[i[det], j[det]], sigma_right_px=lr.sig_b[i[det], j[det]],
             refine=p.refine)
+        vague = det[sigma[det] > p.max_sigma_range_frac * rng1[det]]
+        outcome[vague] = "too uncertain (sigma over the limit)"
+        sigma[vague] = np.nan
     method = np.where(lr.use_axis[i, j], "axis", "centroid").astype(object)
     return MatchResult(i, j, xl, yl, xr, yr, lr.seg_dist[i, j], lr.cross[i, j],
                        lr.theta_deg[i, j], method, rng1, tri.range_right_km, rng2,

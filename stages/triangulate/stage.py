@@ -38,6 +38,11 @@ class TriangulateConfig:
     max_overlay_px: float = param(1.0, "both ends of the left streak, carried into the right "
                                        "image at the triangulated range, lie this close to "
                                        "the right streak's axis [px] (+3 calibration sigmas)")
+    max_point_offset_sigmas: float = param(3.0, "a point-like blob's centroid lies within this "
+                                                "many position sigmas of the epipolar line")
+    max_brightness_ratio: float = param(3.0, "brighter/fainter mean DNU of the two blobs")
+    max_sigma_range_frac: float = param(0.05, "detections whose range sigma exceeds this "
+                                              "fraction of the range are not kept")
     max_angle_diff_deg: float = param(20.0, "largest orientation difference of the two streaks")
     min_length_ratio: float = param(0.4, "shortest/longest streak length, unless one is cut by "
                                          "the image edge")
@@ -106,7 +111,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "2"
+    version = "3"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
@@ -132,6 +137,9 @@ class TriangulateStage(Stage):
             max_epipolar_px=c.max_epipolar_px, max_crossing_px=c.max_crossing_px,
             max_overlay_px=c.max_overlay_px, max_angle_diff_deg=c.max_angle_diff_deg,
             min_length_ratio=c.min_length_ratio,
+            max_point_offset_sigmas=c.max_point_offset_sigmas,
+            max_brightness_ratio=c.max_brightness_ratio,
+            max_sigma_range_frac=c.max_sigma_range_frac,
             min_axis_length_px=c.min_axis_length_px, sigma_axis_px=c.sigma_axis_px,
             sigma_centroid_px=c.sigma_centroid_px, sigma_point_px=c.sigma_point_px,
             symmetric_k=c.symmetric_k, symmetric_floor_km=c.symmetric_floor_km,
