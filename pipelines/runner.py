@@ -10,6 +10,7 @@ of the previous run that this run did not write are removed, and the new record 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -147,6 +148,9 @@ class ArchiveIO(StageIO):
         if ref.artifact not in {c.artifact for c in self.stage.inputs.values()}:
             raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
                                 "not declare as an input")
+        if get_artifact(ref.artifact).storage == "parquet":
+            st = ref.path.stat()
+            return _read_table_cached(ref.artifact, str(ref.path), st.st_mtime_ns, st.st_size)
         return read_artifact(ref.artifact, ref.path)
 
     def depend(self, path: Any) -> None:
@@ -176,6 +180,14 @@ class ArchiveIO(StageIO):
                                     "Connection('night_manifest', prerequisite=True) as an input")
             self._manifest = self.archive.manifest(self.night)
         return self._manifest
+
+
+@functools.lru_cache(maxsize=16)
+def _read_table_cached(artifact: str, path: str, mtime_ns: int, size: int) -> Any:
+    """Per-night tables that every unit of a stage reads (calibrations, star matches) are read
+    once per worker process; the key includes the file's time and size, so a rewritten file is
+    read again. Arrow tables are immutable, so sharing them is safe."""
+    return read_artifact(artifact, path)
 
 
 def _params(stage: Stage) -> dict[str, Any]:

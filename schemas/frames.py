@@ -226,8 +226,12 @@ def write_raw_frame(path: str | os.PathLike, image: np.ndarray, header: FrameHea
             if card.keyword not in cards:
                 cards.append(card)
     if compress:
+        # Tiles of 16 rows: astropy decodes tile by tile in Python, so one-row tiles (its
+        # default) cost twice the reading time for no gain in size.
+        tile = (min(16, image.shape[0]), image.shape[1])
         kw = ({"compression_type": "GZIP_2", "quantize_level": 0.0}
               if image.dtype == np.float32 else {"compression_type": "RICE_1"})
+        kw["tile_shape"] = tile
         hdul = fits.HDUList([fits.PrimaryHDU(), fits.CompImageHDU(image, header=cards, **kw)])
     else:
         hdul = fits.HDUList([fits.PrimaryHDU(image, header=cards)])
