@@ -12,11 +12,13 @@ configure_offline()
 
 from geometry.camera import (  # noqa: E402
     Camera,
+    earth_rotation,
     quaternion_to_rotation,
     rotation_angle_between,
     rotation_from_radec,
     rotation_look_at,
     rotation_to_quaternion,
+    star_tracking_rotation,
 )
 from geometry.epipolar import (  # noqa: E402
     EpipolarSegment,
@@ -66,6 +68,8 @@ from geometry.triangulate import (  # noqa: E402
 
 __all__ = [
     "Camera",
+    "earth_rotation",
+    "star_tracking_rotation",
     "ClosestApproach",
     "EpipolarSegment",
     "Propagation",

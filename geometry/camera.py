@@ -28,6 +28,8 @@ from geometry.sky import radec_to_unit, star_unit_vectors_itrs, unit_to_radec
 
 __all__ = [
     "Camera",
+    "earth_rotation",
+    "star_tracking_rotation",
     "quaternion_to_rotation",
     "rotation_angle_between",
     "rotation_from_radec",
@@ -283,3 +285,29 @@ def rotation_angle_between(R1, R2):
     sin = np.linalg.norm(axis, axis=-1) / 2.0
     return np.arctan2(sin, cos)
 
+
+
+def earth_rotation(dt_s):
+    """Active rotation about the ITRS z axis by the Earth's turn in ``dt_s`` seconds.
+
+    Shape ``(..., 3, 3)`` for an array of times. A star's ITRS direction turns by the inverse:
+    ``u(t0 + dt) = earth_rotation(dt).T @ u(t0)`` (to first order: nutation and polar motion
+    over seconds are negligible).
+    """
+    from geometry.orbits import EARTH_ROTATION_RAD_S
+
+    a = EARTH_ROTATION_RAD_S * np.asarray(dt_s, float)
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros(a.shape + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def star_tracking_rotation(R_mid, dt_s):
+    """R of a camera on a star-tracking mount ``dt_s`` after the epoch of ``R_mid``.
+
+    The camera is fixed on the sky, so in ITRS it turns with the Earth:
+    ``R(t) = R(t_mid) Rz(omega (t - t_mid))``; stars stay put in its image, a satellite streaks.
+    """
+    return np.asarray(R_mid, float) @ earth_rotation(dt_s)

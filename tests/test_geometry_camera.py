@@ -190,3 +190,20 @@ def test_project_behind_camera_gives_nan():
     np.testing.assert_array_equal(front, [False, True])
     assert np.isnan(x[0]) and np.isnan(y[0])
     assert x[1] == pytest.approx(4.5 + 1.0)
+
+
+def test_star_tracking_rotation_keeps_stars_still_against_astropy(paper_feleacu):
+    import astropy.units as u
+    from astropy.time import Time
+
+    from geometry import star_tracking_rotation, star_unit_vectors_itrs
+
+    t_mid = Time("2012-10-22T22:22:00", scale="utc")
+    R_mid = rotation_from_radec(16.9, 30.5, 30.0, t_mid, location=paper_feleacu.location)
+    ra, dec = [16.9, 17.3, 16.5], [30.5, 30.9, 30.2]
+    x0, y0, _ = Camera(R_mid, 79800.0, 2352, 1568).project(
+        star_unit_vectors_itrs(ra, dec, t_mid, location=paper_feleacu.location))
+    for dt in (-2.5, 2.5, 30.0):
+        u_t = star_unit_vectors_itrs(ra, dec, t_mid + dt * u.s, location=paper_feleacu.location)
+        x, y, _ = Camera(star_tracking_rotation(R_mid, dt), 79800.0, 2352, 1568).project(u_t)
+        assert np.max(np.hypot(x - x0, y - y0)) < 0.02

@@ -13,11 +13,11 @@ from geometry import (
     apparent_direction_itrs,
     propagate_itrs,
     read_tles,
+    star_tracking_rotation,
     star_unit_vectors_itrs,
 )
-from geometry.orbits import EARTH_ROTATION_RAD_S
 from pipelines.simulate import get_scenario
-from pipelines.simulate.night import _Night, rz
+from pipelines.simulate.night import _Night
 from schemas import read_raw_frame, read_table
 
 
@@ -142,7 +142,7 @@ def test_star_tracking_camera_keeps_stars_still_during_the_exposure(paper_feleac
                                                    location=paper_feleacu.location))
     for dt in (-2.5, 2.5):
         t = t_mid + dt * u.s
-        moved = Camera(R_mid @ rz(EARTH_ROTATION_RAD_S * dt), 79800.0, 2352, 1568)
+        moved = Camera(star_tracking_rotation(R_mid, dt), 79800.0, 2352, 1568)
         x, y, _ = moved.project(star_unit_vectors_itrs(ra, dec, t,
                                                        location=paper_feleacu.location))
         assert np.max(np.hypot(x - x0, y - y0)) < 0.02

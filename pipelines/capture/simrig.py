@@ -275,8 +275,7 @@ class SimSky:
             rotation_from_radec,
             star_unit_vectors_itrs,
         )
-        from geometry.orbits import EARTH_ROTATION_RAD_S
-        from pipelines.simulate.night import rz
+        from geometry.camera import star_tracking_rotation
         from pipelines.simulate.render import FrameScene, render_frame
 
         t0 = Time(t_open, format="unix", scale="utc")
@@ -313,7 +312,7 @@ class SimSky:
                 if not np.all(np.isfinite(pos)):
                     continue
                 d = apparent_direction_itrs(pos, vel, self.station.itrs_km)
-                rk = R @ rz(EARTH_ROTATION_RAD_S * (frac - 0.5) * exptime)
+                rk = star_tracking_rotation(R, (frac - 0.5) * exptime)
                 ck = np.einsum("kij,kj->ki", rk, d)
                 if np.any(ck[:, 2] <= 0):
                     continue

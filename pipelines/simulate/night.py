@@ -30,10 +30,11 @@ from geometry import (
     radec_to_unit,
     read_tles,
     rotation_from_radec,
+    star_tracking_rotation,
     star_unit_vectors_itrs,
     unit_to_radec,
 )
-from geometry.orbits import C_KM_S, EARTH_ROTATION_RAD_S, Tle
+from geometry.orbits import C_KM_S, Tle
 from schemas import (
     Archive,
     CameraSpec,
@@ -54,7 +55,7 @@ from .render import FrameScene, render_frame
 from .scenario import PassSpec, Scenario, StationSim
 from .starfield import star_field
 
-__all__ = ["SimulationResult", "simulate_night", "rz"]
+__all__ = ["SimulationResult", "simulate_night"]
 
 log = logging.getLogger("skyrange.simulate")
 
@@ -71,16 +72,6 @@ class SimulationResult:
     pairs: int
     objects: int
     seconds: float
-
-
-def rz(angle_rad: float | np.ndarray) -> np.ndarray:
-    """Active rotation by ``angle_rad`` about the ITRS z axis, shape (..., 3, 3)."""
-    a = np.asarray(angle_rad, float)
-    c, s = np.cos(a), np.sin(a)
-    out = np.zeros(a.shape + (3, 3))
-    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
-    out[..., 2, 2] = 1.0
-    return out
 
 
 def _shift_rotation(dx_px: float, dy_px: float, focal_px: float) -> np.ndarray:
@@ -369,7 +360,7 @@ def simulate_night(archive: Archive, scenario: Scenario, *, seed: int = 0,
                 continue
             d3 = apparent_direction_itrs(pos, vel, station.itrs_km)
             dts = np.array([-0.5, 0.0, 0.5]) * sc.exptime_s
-            rs = R @ rz(EARTH_ROTATION_RAD_S * dts)
+            rs = star_tracking_rotation(R, dts)
             c3 = np.einsum("kij,kj->ki", rs, d3)
             if np.any(c3[:, 2] <= 0):
                 continue
@@ -384,7 +375,7 @@ def simulate_night(archive: Archive, scenario: Scenario, *, seed: int = 0,
             fine = propagate_itrs([tle], tk)
             dk = apparent_direction_itrs(fine.position_km[0], fine.velocity_km_s[0],
                                          station.itrs_km)
-            rk = R @ rz(EARTH_ROTATION_RAD_S * (frac - 0.5) * sc.exptime_s)
+            rk = star_tracking_rotation(R, (frac - 0.5) * sc.exptime_s)
             ck = np.einsum("kij,kj->ki", rk, dk)
             xy = np.stack([cam.xc + f_px * ck[:, 0] / ck[:, 2],
                            cam.yc + f_px * ck[:, 1] / ck[:, 2]], axis=-1)

@@ -29,7 +29,7 @@ import pandas as pd
 from astropy.time import Time
 
 from geometry import Camera, RigidTransform, rotation_to_quaternion
-from geometry.orbits import EARTH_ROTATION_RAD_S
+from geometry.camera import earth_rotation, star_tracking_rotation
 
 from .asterism import extract_sources, match_asterisms
 from .project import nominal_camera, predict_pixels, reference_directions
@@ -114,11 +114,6 @@ class FrameResult:
     state: FrameState | None = None
     seconds: float = 0.0
     timings: dict = field(default_factory=dict)
-
-
-def _rz(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _empty_row(header, status: str, reason: str | None, mode: str | None) -> dict:
@@ -284,7 +279,7 @@ class SkyCache:
         if self.key == key:
             dt = float((t - self.t).to_value("s"))
             if abs(dt) <= self.max_age_s:
-                rot = _rz(EARTH_ROTATION_RAD_S * dt)  # ITRS(t) = rz(-w dt) ITRS(t0) for stars
+                rot = earth_rotation(dt)  # ITRS(t) = rz(-w dt) ITRS(t0) for stars
                 u = self.u @ rot  # rows: (rz(-w dt) u0)^T = u0^T rz(w dt)
                 nominal = Camera(self.nominal.R @ rot, self.nominal.focal_px, width, height)
                 return u, nominal
@@ -339,7 +334,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
     if prior is not None:
         tw = _time.perf_counter()
         dt = float((t_mid - prior.t_mid).to_value("s"))
-        Rp = prior.R @ _rz(EARTH_ROTATION_RAD_S * dt)
+        Rp = star_tracking_rotation(prior.R, dt)
         pts, front = predict_pixels(Camera(Rp, prior.focal_px, W, H), u)
         pts[~front] = np.nan
         mirrored = bool(np.linalg.det(Rp) < 0)

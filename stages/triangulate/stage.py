@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from geometry import Camera, Station
-from geometry.orbits import EARTH_ROTATION_RAD_S
+from geometry.camera import star_tracking_rotation
 from schemas import get_artifact
 
 from ..base import Connection, Stage, param, register_stage
@@ -76,12 +76,6 @@ def sigma_calibration_px(row, floor: float) -> float:
     if rms is None or not np.isfinite(rms) or used is None or used <= 0:
         return float(floor)
     return float(max(floor, rms / np.sqrt(max(int(used) - 3, 1))))
-
-
-def _rz(angle: float) -> np.ndarray:
-    """Active rotation about the ITRS z axis."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 _CACHE: dict[tuple, pd.DataFrame] = {}
@@ -191,7 +185,7 @@ class TriangulateStage(Stage):
             # a star-tracking camera turns with the sky: in ITRS, R(t) = R(t_mid) Rz(w (t -
             # t_mid)). The right streak's point matched to the left centroid was seen at the
             # left mid-exposure, dt before the right one: map it with the right R of that time.
-            cam_r = dataclasses.replace(cam_r, R=cam_r.R @ _rz(-EARTH_ROTATION_RAD_S * dt))
+            cam_r = dataclasses.replace(cam_r, R=star_tracking_rotation(cam_r.R, -dt))
         o_l = Station(st_l.id, st_l.lat_deg, st_l.lon_deg, st_l.height_m).itrs_km
         o_r = Station(st_r.id, st_r.lat_deg, st_r.lon_deg, st_r.height_m).itrs_km
         sig_l = sigma_calibration_px(row_l, c.sigma_cal_floor_px)
