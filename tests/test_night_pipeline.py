@@ -127,3 +127,13 @@ def test_a_night_killed_with_sigkill_resumes_to_the_same_bytes(serial_run, small
     assert report.error is None
     assert _outputs(killed, night) == _outputs(archive, night)
     assert not list(killed.night_dir(night).rglob("*.tmp"))
+
+
+def test_per_pair_status_counts_the_detections(serial_run):
+    from schemas import read_table
+
+    archive, night, report = serial_run
+    status = read_table("triangulation_pairs",
+                        archive.path("triangulation_pairs", night=night)).to_pandas()
+    assert status.n_detections.sum() == report.summary["tables"]["detections"]
+    assert (status.n_left[status.status == "ok"] > 0).all()

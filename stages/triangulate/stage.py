@@ -105,7 +105,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "3"
+    version = "4"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
@@ -231,6 +231,7 @@ class TriangulateStage(Stage):
             "range_rl_km": res.range_rl_km, "sigma_range_km": res.sigma_range_km,
             "outcome": res.outcome, "object_id": ids, "ident_left_arcsec": dl,
             "ident_right_arcsec": dr, "ident_range_err_km": de})
+        out["pairs_status"] = pd.DataFrame([status])  # with the counts and sigmas above
         if len(det):
             pos = res.position_km[det]
             out["detections"] = pd.DataFrame({
