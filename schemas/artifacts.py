@@ -1,9 +1,9 @@
 """Artifact types: what each stage reads and writes, its storage, dimensions and schema.
 
 An artifact type is the unit of the data contract (like a dataset type in LSST's butler): a
-name, a storage (Parquet table, FITS image, TOML, text), the dimensions it varies over, an Arrow
-schema for tables, and a path template relative to the archive root. Stages name artifact types;
-only :mod:`schemas.archive` turns them into paths.
+name, a storage (Parquet table, FITS image, TOML, text, opaque binary), the dimensions it varies
+over, an Arrow schema for tables, and a path template relative to the archive root. Stages name
+artifact types; only :mod:`schemas.archive` turns them into paths.
 """
 
 from __future__ import annotations
@@ -24,10 +24,13 @@ __all__ = [
     "UTC_TS",
 ]
 
-#: The dimensions an artifact can vary over, in path order.
-DIMENSIONS = ("night", "station", "frame", "pair", "region", "object")
+#: The dimensions an artifact can vary over, in path order. ``ext`` is the file extension of a
+#: binary artifact (lower case, no dot: ``jpg``, ``cr2``), recorded in its data id.
+DIMENSIONS = ("night", "station", "frame", "pair", "region", "object", "ext")
 
-STORAGES = ("parquet", "fits", "toml", "text")
+#: ``binary``: opaque bytes kept as they came (a camera's original file); the type's
+#: dimensions include ``ext`` and its template ends with ``.{ext}``.
+STORAGES = ("parquet", "fits", "toml", "text", "binary")
 
 #: Every time column: UTC, nanoseconds (DESIGN.md conventions).
 UTC_TS = pa.timestamp("ns", tz="UTC")
@@ -41,7 +44,7 @@ class ArtifactType:
     ----------
     name : str
         Unique name, used by stages in their connections.
-    storage : {"parquet", "fits", "toml", "text"}
+    storage : {"parquet", "fits", "toml", "text", "binary"}
     dimensions : tuple of str
         Subset of :data:`DIMENSIONS`; every one appears in ``template``.
     template : str
@@ -76,6 +79,10 @@ class ArtifactType:
                 f"artifact {self.name}: template {self.template!r} uses {sorted(fields)} "
                 f"but the dimensions are {list(self.dimensions)}"
             )
+        if self.storage == "binary" and not self.template.endswith(".{ext}"):
+            raise ContractError(f"artifact {self.name}: a binary artifact's template ends "
+                                f"with '.{{ext}}' (the extension is recorded), got "
+                                f"{self.template!r}")
         if self.storage == "parquet":
             if self.schema is None:
                 raise ContractError(f"artifact {self.name}: a Parquet artifact needs a schema")

@@ -10,8 +10,8 @@ import pyarrow as pa
 from .artifacts import UTC_TS, ArtifactType, register
 
 __all__ = [
-    "NIGHT_MANIFEST", "TLE_FILE", "RAW_FRAME", "CAPTURE_LOG", "STAR_CATALOG", "REFERENCE_STARS",
-    "PAIRS", "DETECTIONS", "TRUTH_FRAMES", "TRUTH_OBJECTS",
+    "NIGHT_MANIFEST", "TLE_FILE", "RAW_FRAME", "RAW_ORIGINAL", "CAPTURE_LOG", "STAR_CATALOG",
+    "REFERENCE_STARS", "PAIRS", "DETECTIONS", "TRUTH_FRAMES", "TRUTH_OBJECTS",
 ]
 
 f64, f32, i32, i64 = pa.float64(), pa.float32(), pa.int32(), pa.int64()
@@ -33,6 +33,12 @@ TLE_FILE = register(ArtifactType(
 RAW_FRAME = register(ArtifactType(
     "raw_frame", "fits", ("night", "station", "frame"), "{night}/raw/{station}/{frame}.fits",
     "raw grayscale frame in the raw frame contract (DESIGN.md)"))
+
+RAW_ORIGINAL = register(ArtifactType(
+    "raw_original", "binary", ("night", "station", "frame", "ext"),
+    "{night}/raw/{station}/original/{frame}.{ext}",
+    "the camera's original file of a raw frame (JPEG, CR2, FITS), as it came from the tether "
+    "folder; its sha256 is the frame's ORIGSHA (a subfolder: never taken for a raw frame)"))
 
 CAPTURE_LOG = register(ArtifactType(
     "capture_log", "parquet", ("night", "station"), "{night}/raw/{station}/capture.parquet",
@@ -319,3 +325,58 @@ REPORT_FRAMES_CSV = register(ArtifactType(
 
 __all__ += ["PREDICTIONS", "TRIANGULATION_PAIRS", "TRIANGULATION_MATCHES", "REPORT_OBJECTS",
             "REPORT_FRAMES", "REPORT_HTML", "REPORT_OBJECTS_CSV", "REPORT_FRAMES_CSV"]
+
+# --- merging the stations' archives (issue 7) ---
+# One row per file a merge looked at, merges appended in order (merge_seq); status "copied",
+# "identical" (already there, same bytes), "extended" (a capture log that grew: the old rows
+# are its first rows), "conflict" (a different file is there: never overwritten), "invalid"
+# (a hash or a frame that does not verify: not copied), "skipped" (not night data: stage
+# outputs are re-made by `skyrange run`), "combined" (night.toml: stations united).
+
+MERGE_LOG = register(ArtifactType(
+    "merge_log", "parquet", ("night",), "{night}/merge_log.parquet",
+    "every file each merge of a station's archive into the night looked at, with its sha256, "
+    "status and the reason",
+    schema=_schema(
+        ("merge_seq", i64), ("merged_utc", UTC_TS), ("source", s), ("path", s),
+        ("station", s, True), ("sha256", s, True), ("status", s), ("detail", s, True),
+    ),
+    sort_by=("merge_seq", "path")))
+
+__all__ += ["MERGE_LOG"]
+
+# --- the retry of a pair with too many candidates (issues 4/5; paper Sec. 5, last paragraph) ---
+# The `rematch` stage runs after `difference`: for each pair that differencing marked
+# `needs_rematch`, it re-matches the stars of both frames cold (whole parameter space, no prior)
+# and re-differences the pair once. Its outputs are the night's FINAL tables, what the later
+# stages read: the first tables with the retried frames' and pairs' rows replaced (same schemas;
+# a retried frame's calibration has run_id "rematch"). `difference_pairs_final` is
+# `difference_pairs` with `retried` (a retry was made), `first_status`/`first_reason` (the first
+# differencing's); `status`/`reason` say how the pair ended.
+
+CALIBRATIONS_FINAL = register(ArtifactType(
+    "calibrations_final", "parquet", ("night",), "{night}/rematch/calibrations.parquet",
+    "calibrations after the retry: frames of pairs with too many candidates re-matched cold",
+    schema=CALIBRATIONS.schema, sort_by=CALIBRATIONS.sort_by))
+
+STAR_MATCHES_FINAL = register(ArtifactType(
+    "star_matches_final", "parquet", ("night",), "{night}/rematch/star_matches.parquet",
+    "star_matches after the retry (the cold re-match's for the retried frames)",
+    schema=STAR_MATCHES.schema, sort_by=STAR_MATCHES.sort_by))
+
+CANDIDATES_FINAL = register(ArtifactType(
+    "candidates_final", "parquet", ("night",), "{night}/rematch/candidates.parquet",
+    "candidates after the retry (the re-differencing's for the retried pairs)",
+    schema=CANDIDATES.schema, sort_by=CANDIDATES.sort_by))
+
+DIFFERENCE_PAIRS_FINAL = register(ArtifactType(
+    "difference_pairs_final", "parquet", ("night",), "{night}/rematch/difference_pairs.parquet",
+    "per pair: the final differencing status, whether it was retried after a cold re-match, "
+    "and the first status",
+    schema=pa.schema(list(DIFFERENCE_PAIRS.schema) + [
+        pa.field("retried", b, nullable=False), pa.field("first_status", s, nullable=False),
+        pa.field("first_reason", s, nullable=True)]),
+    sort_by=DIFFERENCE_PAIRS.sort_by))
+
+__all__ += ["CALIBRATIONS_FINAL", "STAR_MATCHES_FINAL", "CANDIDATES_FINAL",
+            "DIFFERENCE_PAIRS_FINAL"]

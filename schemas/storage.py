@@ -17,7 +17,8 @@ __all__ = ["read_artifact", "write_artifact"]
 
 
 def read_artifact(artifact: ArtifactType | str, path: str | os.PathLike) -> Any:
-    """Parquet -> pyarrow.Table; FITS -> (image, FrameHeader); TOML -> manifest; text -> str."""
+    """Parquet -> pyarrow.Table; FITS -> (image, FrameHeader); TOML -> manifest; text -> str;
+    binary -> bytes."""
     art = artifact if isinstance(artifact, ArtifactType) else get_artifact(artifact)
     if art.storage == "parquet":
         return read_table(art, path)
@@ -25,6 +26,11 @@ def read_artifact(artifact: ArtifactType | str, path: str | os.PathLike) -> Any:
         return read_raw_frame(path)
     if art.storage == "toml":
         return read_manifest(path)
+    if art.storage == "binary":
+        try:
+            return Path(path).read_bytes()
+        except FileNotFoundError:
+            raise SchemaError(art.name, path, "file not found") from None
     try:
         return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -47,6 +53,12 @@ def write_artifact(artifact: ArtifactType | str, data: Any, path: str | os.PathL
         if not isinstance(data, NightManifest):
             raise SchemaError(art.name, path, "TOML data must be a NightManifest")
         return write_manifest(path, data)
+    if art.storage == "binary":
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise SchemaError(art.name, path, "binary data must be bytes")
+        with atomic_write(path, "wb") as fh:
+            fh.write(data)
+        return Path(path)
     if not isinstance(data, str):
         raise SchemaError(art.name, path, "text data must be str")
     with atomic_write(path, "w") as fh:

@@ -120,3 +120,31 @@ def test_an_original_is_copied_never_over_a_different_file(tmp_path):
     src.write_bytes(b"two")
     with pytest.raises(FileExistsError):
         keep_original(src, dest)
+
+
+def test_originals_are_an_artifact_that_is_never_taken_for_a_raw_frame(tmp_path):
+    from astropy.time import Time
+
+    from pipelines.capture.tether import original_path
+    from schemas import Archive, FrameHeader, read_artifact, write_artifact, write_raw_frame
+
+    arch = Archive(tmp_path)
+    path = original_path(arch, "n1", "feleacu", "feleacu-00001", ".FITS")
+    assert path == tmp_path / "n1/raw/feleacu/original/feleacu-00001.fits"
+    img = np.zeros((8, 8), np.uint8)
+    h = FrameHeader(station="feleacu", frame_id="feleacu-00001",
+                    date_obs=Time("2012-10-22T22:21:00", scale="utc"), exptime_s=5.0,
+                    lat_deg=46.7, lon_deg=23.6, height_m=743.0, ra_deg=16.9, dec_deg=30.5,
+                    focal_px=79800.0, time_source="GPS-PPS", time_unc_s=0.001,
+                    instrume="Canon EOS 50D", telescop="C6-NGT")
+    write_raw_frame(path, img, h)  # an original that is itself a FITS frame
+    write_artifact("raw_original", b"\xff\xd8 jpeg \xff\xd9",
+                   original_path(arch, "n1", "feleacu", "feleacu-00002", ".JPG"))
+    assert arch.find("raw_frame", night="n1") == []
+    refs = arch.find("raw_original", night="n1", station="feleacu")
+    assert [(r["frame"], r["ext"]) for r in refs] == [("feleacu-00001", "fits"),
+                                                      ("feleacu-00002", "jpg")]
+    assert read_artifact("raw_original", refs[1].path).startswith(b"\xff\xd8")
+    write_raw_frame(arch.path("raw_frame", night="n1", station="feleacu",
+                              frame="feleacu-00001"), img, h)
+    assert [r["frame"] for r in arch.find("raw_frame", night="n1")] == ["feleacu-00001"]

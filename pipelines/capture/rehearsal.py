@@ -3,7 +3,9 @@
 ``prepare_night`` writes a night's manifest, element sets and star catalog (from a simulator
 scenario) without frames; ``rehearse_station`` runs the real capture session against a
 :class:`~pipelines.capture.simrig.SimRig` on a virtual clock, so the night's frames, capture
-logs and manifest come out exactly as a field capture writes them.
+logs and manifest come out exactly as a field capture writes them. ``rehearse_night`` does
+what a field night does: each station captures into its own archive (its laptop), then both
+are merged into the night (:mod:`.merge`), ready for ``skyrange run``.
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ from pathlib import Path
 from schemas import Archive, NightManifest, write_manifest
 
 from .clock import VirtualClock
+from .merge import MergeReport, merge_night
 from .session import CaptureSession, CaptureSummary, plan_slots
 from .simrig import Faults, SimRig, load_sky
 
-__all__ = ["prepare_night", "rehearse_station", "Rehearsal", "DEFAULT_LAGS"]
+__all__ = ["prepare_night", "rehearse_station", "rehearse_night", "Rehearsal",
+           "NightRehearsal", "DEFAULT_LAGS"]
 
 #: Shutter lags of the rehearsal cameras (different on purpose: the triggers must compensate).
 DEFAULT_LAGS = (0.080, 0.125)
@@ -96,3 +100,41 @@ def rehearse_station(archive: Archive, night: str, station_id: str, tether: Path
         clock.call_at(t0 + stop_after_s, session.request_stop)
     summary = session.run()
     return Rehearsal(summary, rig, session, clock)
+
+
+@dataclass
+class NightRehearsal:
+    manifest: NightManifest
+    stations: dict[str, Rehearsal]  # station id -> its capture
+    merges: dict[str, MergeReport]  # station id -> the merge of its archive
+    station_archives: dict[str, Archive]
+
+
+def rehearse_night(archive: Archive, night: str, scenario, *, seed: int = 0,
+                   faults: Faults | str | None = None, fault_station: str | None = None,
+                   fmt: str = "jpeg", station_root: Path | None = None,
+                   render: bool = True) -> NightRehearsal:
+    """A field night on simulated rigs: the night planned (manifest, element sets, star
+    catalog) into each station's own archive under ``station_root`` (default: a temporary
+    folder, removed afterwards), each station captured there, then both archives merged into
+    ``archive``. ``faults`` go to ``fault_station`` only, or to every station if it is None.
+    """
+    with tempfile.TemporaryDirectory(prefix="skyrange-stations-") as tmp:
+        root = Path(station_root) if station_root is not None else Path(tmp)
+        plan = Archive(root / "plan")
+        manifest = prepare_night(plan, night, scenario, seed=seed)
+        runs, merges, archives = {}, {}, {}
+        for i, st in enumerate(manifest.stations):
+            laptop = Archive(root / st.id / "archive")
+            shutil.copytree(plan.night_dir(night), laptop.night_dir(night),
+                            dirs_exist_ok=True)
+            f = faults if fault_station in (None, st.id) else None
+            runs[st.id] = rehearse_station(laptop, night, st.id, root / st.id / "tether",
+                                           faults=f, seed=seed * 10 + i, fmt=fmt,
+                                           render=render)
+            archives[st.id] = laptop
+        for st in manifest.stations:
+            merges[st.id] = merge_night(archives[st.id], archive, night)
+        if station_root is None:
+            archives = {}
+    return NightRehearsal(manifest, runs, merges, archives)

@@ -152,10 +152,11 @@ def _contract_dtype(img: np.ndarray, path: Path) -> np.ndarray:
 
 def original_path(archive: Archive, night: str, station: str, frame_id: str,
                   suffix: str) -> Path:
-    """Where the camera's original file of a raw frame is kept: ``original/`` beside the raw
-    frames (a subfolder, so that an original FITS is never taken for a raw frame)."""
-    raw = archive.path("raw_frame", night=night, station=station, frame=frame_id)
-    return raw.parent / "original" / f"{frame_id}{suffix.lower()}"
+    """Where the camera's original file of a raw frame is kept: the ``raw_original`` artifact
+    (``raw/<station>/original/<frame>.<ext>``, a subfolder, so that an original FITS is never
+    taken for a raw frame), the extension recorded in lower case."""
+    ext = suffix.lower().lstrip(".")
+    return archive.path("raw_original", night=night, station=station, frame=frame_id, ext=ext)
 
 
 def keep_original(src: Path, dest: Path) -> str:

@@ -1,5 +1,7 @@
 """``skyrange capture`` (a station's night, on its devices or on the simulated rig) and
-``skyrange rehearse`` (both stations of a night on simulated rigs, ready for ``skyrange run``)."""
+``skyrange rehearse`` (both stations of a night on simulated rigs, each into its own archive,
+merged: ready for ``skyrange run``) and ``skyrange merge`` (a station's archive into the
+night)."""
 
 from __future__ import annotations
 
@@ -53,7 +55,7 @@ def _capture(args: argparse.Namespace) -> int:
 
 
 def _rehearse(args: argparse.Namespace) -> int:
-    from pipelines.capture.rehearsal import prepare_night, rehearse_station
+    from pipelines.capture.rehearsal import rehearse_night
     from pipelines.simulate import get_scenario
 
     from .simulate import replace_night
@@ -62,24 +64,71 @@ def _rehearse(args: argparse.Namespace) -> int:
     scenario = get_scenario(args.scenario)
     night = args.night or scenario.night
     replace_night(archive, night, args.overwrite)
-    manifest = prepare_night(archive, night, scenario, seed=args.seed)
-    out = {}
-    with tempfile.TemporaryDirectory(prefix="skyrange-tether-") as tmp:
-        for i, st in enumerate(manifest.stations):
-            faults = args.faults if (args.faults and (args.fault_station in (None, st.id))) \
-                else None
-            r = rehearse_station(archive, night, st.id, Path(tmp) / st.id, faults=faults,
-                                 seed=args.seed * 10 + i, fmt=args.camera_format)
-            out[st.id] = r.summary
-            if not args.json:
-                print(_summary_line(st.id, r.summary))
+    r = rehearse_night(archive, night, scenario, seed=args.seed, faults=args.faults,
+                       fault_station=args.fault_station, fmt=args.camera_format,
+                       station_root=Path(args.station_archives) if args.station_archives
+                       else None)
+    ok = all(m.ok for m in r.merges.values())
     if args.json:
-        print(json.dumps({k: {"captured": v.captured, "missed": v.missed, "skipped": v.skipped,
-                              "reason": v.reason} for k, v in out.items()}))
+        print(json.dumps({k: {"captured": v.summary.captured, "missed": v.summary.missed,
+                              "skipped": v.summary.skipped, "reason": v.summary.reason,
+                              "merged_frames": r.merges[k].frames(), "merge_ok": r.merges[k].ok}
+                          for k, v in r.stations.items()}))
     else:
+        for st, run in r.stations.items():
+            print(_summary_line(st, run.summary))
+        for m in r.merges.values():
+            print("\n".join(m.lines()))
         print(f"night {night} rehearsed into {archive.night_dir(night)}: "
               f"skyrange run {night}")
-    return 0
+    return 0 if ok else 1
+
+
+def _merge(args: argparse.Namespace) -> int:
+    from pipelines.capture.merge import merge_night
+
+    src = Archive(args.source)
+    dest = Archive(args.archive)
+    nights = [args.night] if args.night else src.nights()
+    if not nights:
+        raise ContractError(f"{src.root}: no night to merge (no <night>/night.toml there)")
+    ok = True
+    out = []
+    for night in nights:
+        report = merge_night(src, dest, night, dry_run=args.dry_run)
+        ok &= report.ok
+        if args.json:
+            out.append({"night": night, "ok": report.ok, "stations": report.stations,
+                        "entries": [vars(e) for e in report.entries]})
+        else:
+            print("\n".join(report.lines()))
+    if args.json:
+        print(json.dumps(out, indent=2))
+    return 0 if ok else 1
+
+
+def _check(args: argparse.Namespace) -> int:
+    from pipelines.capture.check import check_config_file, check_simulated
+    from pipelines.capture.clock import SystemClock
+
+    archive = Archive(args.archive)
+    if args.simulated_rig:
+        if not (args.night and args.station):
+            raise ContractError("check --simulated-rig needs NIGHT and --station")
+        report = check_simulated(archive, args.night, args.station, faults=args.faults,
+                                 free_mb=args.free_mb, listen_s=args.listen_s)
+    else:
+        if not args.config:
+            raise ContractError("check needs --config STATION.toml (or --simulated-rig)")
+        report = check_config_file(args.config, archive=archive, night=args.night,
+                                   station=args.station, clock=SystemClock(),
+                                   listen_s=args.listen_s, catalog_file=args.catalog)
+    if args.json:
+        print(json.dumps({"ok": report.ok, "findings": [vars(f) for f in report.findings]},
+                         indent=2))
+    else:
+        print("\n".join(report.lines()))
+    return 0 if report.ok else 1
 
 
 def register(subparsers) -> None:
@@ -116,6 +165,50 @@ def register(subparsers) -> None:
     p.add_argument("--faults", help="faults to inject (see `skyrange capture --help`)")
     p.add_argument("--fault-station", help="inject the faults at this station only")
     p.add_argument("--camera-format", default="jpeg", choices=["jpeg", "fits", "jpeg+cr2"])
+    p.add_argument("--station-archives", metavar="DIR",
+                   help="keep each station's own archive (its laptop's) and tether folder "
+                        "under DIR (default: a temporary folder, removed)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing simulated night")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_rehearse)
+
+    p = subparsers.add_parser(
+        "check", help="before a night: config, devices, GPS fix and time, disk, catalog",
+        description="Checks a station before the night and says each problem in plain words: "
+                    "the configuration is valid and there is a schedule; the GPS, trigger "
+                    "adapter and mount answer (the shutter is not fired); GPS fix and time "
+                    "source (PPS or NMEA only); disk space for every scheduled frame; the "
+                    "star catalog covers each scheduled region. Exit status 1 if anything "
+                    "must be fixed.")
+    p.add_argument("night", metavar="NIGHT", nargs="?",
+                   help="the night (its manifest: station position, schedule, catalog)")
+    p.add_argument("--config", metavar="STATION.toml")
+    p.add_argument("--station", help="station id (default: the config's)")
+    p.add_argument("--catalog", metavar="FILE", help="star catalog to check the regions "
+                                                     "against (default: the night's)")
+    p.add_argument("--listen-s", type=float, default=5.0,
+                   help="how long to listen to the GPS (default 5 s)")
+    p.add_argument("--simulated-rig", action="store_true",
+                   help="check against the simulated rig (10 min before the first slot)")
+    p.add_argument("--faults", help="simulated rig: faults, seconds from the first slot, e.g. "
+                                    "'unplug-mount@-900+2000,gps_loss@-900+2000'")
+    p.add_argument("--free-mb", type=float, help="simulated rig: the disk's free space")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_check)
+
+    p = subparsers.add_parser(
+        "merge", help="merge a station's archive into the night (hashes verified, nothing "
+                      "overwritten)",
+        description="Copies the night data of SRC_ARCHIVE (raw frames, originals, capture "
+                    "logs, element sets, star catalog) into --archive and combines the night "
+                    "manifests (stations, regions, schedule). Frames are checked against the "
+                    "raw frame contract, originals against the sha256 their frame recorded, "
+                    "every copy is hashed again; a file that is already there with other "
+                    "content is reported and never overwritten (exit status 1). Stage "
+                    "outputs are not merged: run the night afterwards. Each merge is recorded "
+                    "in <night>/merge_log.parquet.")
+    p.add_argument("source", metavar="SRC_ARCHIVE", help="the station's archive root")
+    p.add_argument("--night", help="the night to merge (default: every night of SRC_ARCHIVE)")
+    p.add_argument("--dry-run", action="store_true", help="report what would be merged")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_merge)
