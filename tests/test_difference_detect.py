@@ -272,6 +272,36 @@ def test_saturated_star_spikes_and_bleed_trails_are_not_streaks(field):
     assert len(without) >= 3  # what the saturated-star handling removes
 
 
+@pytest.mark.parametrize("brightness", [240.0, 600.0])
+def test_a_saturated_satellite_is_no_star(field, brightness):
+    """A flaring satellite saturates (paper Fig. 15) but has no counterpart in the other frame
+    (parallax): it is detected whole, while the saturated stars' artifacts stay removed."""
+    xy, flux = field
+    bright = np.array([[320.0, 240.0], [150.0, 120.0]])
+    xy2 = np.vstack([xy, bright])
+    flux2 = np.concatenate([flux, [1500.0 * 10 ** (-0.4 * (6.0 - 12.0)),
+                                   1500.0 * 10 ** (-0.4 * (8.5 - 12.0))]])
+    seg = CLEAR[3]
+    sl = _streak(*seg)
+    sr = T_LR.apply(_streak(*CLEAR[0]))  # parallax: elsewhere among the stars
+    left = _frame(None, xy2, flux2, [sl], brightness=brightness, seed=1, spike=0.3)
+    right = _frame(None, T_LR.apply(xy2), flux2, [sr], brightness=brightness, seed=2, spike=1.1)
+    on_streak = np.zeros(left.shape, bool)
+    cv2.line(on_streak.view(np.uint8), seg[:2], seg[2:], 1, 3)
+    assert (left[on_streak] == 255).sum() >= 5  # the streak saturates
+    for fg, other, m, s in ((left, right, T_LR.matrix, sl), (right, left,
+                                                          T_LR.inverse().matrix, sr)):
+        t = _detect(fg, other, m).objects
+        assert len(t) == 1, t  # the satellite, nothing of the saturated stars
+        c = t.iloc[0]
+        centre = 0.5 * (s[0] + s[-1])
+        assert np.hypot(c.x_px - centre[0], c.y_px - centre[1]) < 1.0
+        assert c.length_px > 45 and c.peak_dnu > 200
+    # a filter that takes every saturated group for a star loses the satellite
+    old = DetectParams(saturation_counterpart_frac=0.0)
+    assert len(_detect(left, right, T_LR.matrix, old).objects) == 0
+
+
 @pytest.mark.parametrize("dtype", [np.uint16, np.float32])
 def test_16bit_and_float_frames_use_noise_relative_thresholds(field, dtype):
     sl = _streak(200, 300, 240, 270)

@@ -12,9 +12,19 @@ from .analysis import SideResult, detect_side, running_background, stereo_backgr
 from .blobs import group_fragments, label_pixels, measure_objects
 from .detect import DetectParams, candidate_pixels, difference_rule
 from .registration import Registration, RegistrationError, fit_registration
-from .stage import DifferenceConfig, DifferenceStage, PairInputs, difference_pair
+from .stage import (
+    CANDIDATE_COLUMNS,
+    PAIR_COLUMNS,
+    DifferenceConfig,
+    DifferenceStage,
+    PairInputs,
+    difference_pair,
+    pair_inputs,
+    read_frame,
+)
 
-__all__ = ["DetectParams", "DifferenceConfig", "DifferenceStage", "PairInputs", "Registration",
-           "RegistrationError", "SideResult", "candidate_pixels", "detect_side",
-           "difference_pair", "difference_rule", "fit_registration", "group_fragments",
-           "label_pixels", "measure_objects", "running_background", "stereo_background"]
+__all__ = ["CANDIDATE_COLUMNS", "PAIR_COLUMNS", "DetectParams", "DifferenceConfig",
+           "DifferenceStage", "PairInputs", "Registration", "RegistrationError", "SideResult",
+           "candidate_pixels", "detect_side", "difference_pair", "difference_rule",
+           "fit_registration", "group_fragments", "label_pixels", "measure_objects",
+           "pair_inputs", "read_frame", "running_background", "stereo_background"]

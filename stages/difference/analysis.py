@@ -125,7 +125,8 @@ def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DetectParams, *,
     levels = levels_for(fg, bg, params)
     xs, ys, d = candidate_pixels(fg, bg, levels, params)
     keep = region.contains(xs, ys)
-    sat = find_saturated(fg, saturation_level(fg, params), params)
+    sat = find_saturated(fg, saturation_level(fg, params), params, bg, levels.fg_offset,
+                         levels.bg_offset)
     if sat is not None:
         keep &= ~sat.near_core(xs, ys)
     xs, ys, d = xs[keep], ys[keep], d[keep]

@@ -6,9 +6,20 @@ after warping one frame onto the other (which turns by the relative roll of the 
 no longer coincide, and the difference rule (eq. 21) sees bright linear structures present in
 one image only: false streaks. The paper's star mask (eq. 19) covers the core only.
 
+A saturated satellite (a flaring Molniya reaches 255 DNU, paper Fig. 15) is saturated too, but
+it is no star: a star is in both images at the same place after warping, a satellite is not
+(parallax: tens to hundreds of px between the two stations; the other station's streak is
+elsewhere). So a group of saturated pixels is a star only when the background has a bright
+counterpart at its core: within ``saturation_counterpart_px`` of the group's densest saturated
+pixel (the most saturated pixels within 2 px: the core, not a spike or a trail) the background
+reaches ``saturation_counterpart_frac`` of the saturation level (both above their sky levels).
+Where the background has no data (outside the common field) it is at full scale, so a star
+there is a star. A satellite's saturated pixels are left to the difference rule like the rest
+of its streak.
+
 Every artifact of a saturated star is radial: it starts at the core and points away from it.
-So, per group of at least ``saturation_min_px`` saturated pixels (fewer: hot pixels and
-cosmic-ray hits, from which nothing spreads):
+So, per star (a group of at least ``saturation_min_px`` saturated pixels with a counterpart;
+smaller groups are hot pixels and cosmic-ray hits, from which nothing spreads):
 
 - candidates within ``saturation_grow_px`` of its saturated pixels are dropped (blooming);
 - a connected component of candidates is dropped when it is radial, i.e. it starts at the star
@@ -19,7 +30,9 @@ cosmic-ray hits, from which nothing spreads):
   compact and starts at the star.
 
 A satellite that passes beside a bright star keeps all of its pixels except those on the core;
-one whose streak starts at a bright star's core and points away from it is lost (rare).
+one whose streak starts at a bright star's core and points away from it is lost (rare), and so
+are a saturated satellite's pixels within ``saturation_link_px`` of a saturated star's (they
+join the star's group).
 """
 
 from __future__ import annotations
@@ -31,7 +44,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .blobs import group_fragments, label_pixels
-from .detect import DetectParams
+from .detect import DetectParams, disc
 
 __all__ = ["SaturatedStars", "find_saturated"]
 
@@ -48,6 +61,7 @@ class SaturatedStars:
     radial_tol_px: float
     gap_px: float
     zone_scale: float
+    n_no_counterpart: int = 0  # saturated groups without a background counterpart (no stars)
     _tree: cKDTree | None = None
 
     def __len__(self) -> int:
@@ -107,13 +121,41 @@ class SaturatedStars:
         return bad[g]
 
 
-def find_saturated(image: np.ndarray, level: float | None,
-                   params: DetectParams) -> SaturatedStars | None:
+def _densest(xs: np.ndarray, ys: np.ndarray, group: np.ndarray, K: int) -> np.ndarray:
+    """Per group: the index of its pixel with the most saturated pixels within 2 px (the
+    core of a star; the first such pixel in row-major order on ties)."""
+    pts = np.column_stack([xs, ys]).astype(float)
+    dens = cKDTree(pts).query_ball_point(pts, 2.0, return_length=True).astype(np.int64)
+    order = np.lexsort((np.arange(len(xs)), -dens, group))  # by group, densest first
+    first = np.ones(len(order), bool)
+    first[1:] = group[order][1:] != group[order][:-1]
+    out = np.zeros(K, np.int64)
+    out[group[order][first]] = order[first]
+    return out
+
+
+def _background_max(bg: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int) -> np.ndarray:
+    """The background's largest value within ``radius`` px of each pixel (xs, ys), float."""
+    h, w = bg.shape
+    dy, dx = np.nonzero(disc(int(radius)))
+    out = np.full(len(xs), -np.inf)
+    for oy, ox in zip(dy - radius, dx - radius, strict=True):
+        v = bg[np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)].astype(np.float64)
+        out = np.maximum(out, v)
+    return out
+
+
+def find_saturated(image: np.ndarray, level: float | None, params: DetectParams,
+                   background: np.ndarray | None = None, fg_offset: float = 0.0,
+                   bg_offset: float = 0.0) -> SaturatedStars | None:
     """The saturated stars of ``image`` (pixels >= ``level``), or None if there are none.
 
     Groups of saturated pixels within ``saturation_link_px`` of each other are one star (a
     very bright star saturates along its spikes and bleed trail too); its centre is the mean
-    of its saturated pixels, its core radius that of a disc of as many pixels.
+    of its saturated pixels, its core radius that of a disc of as many pixels. With a
+    ``background`` (I_B of eq. 15 on the same pixel grid; ``fg_offset``/``bg_offset`` the sky
+    levels of each), only groups with a bright counterpart in it at their core are stars (see
+    the module): a saturated satellite is not.
     """
     if level is None:
         return None
@@ -136,6 +178,19 @@ def find_saturated(image: np.ndarray, level: float | None,
     xs, ys, labels = xs[big], ys[big], labels[big]
     star = group_fragments(xs, ys, labels, params.saturation_link_px)
     K = int(star.max()) + 1
+    n_none = 0
+    if background is not None and params.saturation_counterpart_frac > 0:
+        core = _densest(xs, ys, star, K)
+        peak = _background_max(background, xs[core], ys[core],
+                               int(params.saturation_counterpart_px)) - bg_offset
+        is_star = peak >= params.saturation_counterpart_frac * (float(level) - fg_offset)
+        n_none = int((~is_star).sum())
+        if not is_star.any():
+            return None
+        keep = is_star[star]
+        xs, ys = xs[keep], ys[keep]
+        star = np.cumsum(is_star)[star[keep]] - 1
+        K = int(is_star.sum())
     n = np.bincount(star, minlength=K).astype(float)
     cx = np.bincount(star, xs.astype(float), K) / n
     cy = np.bincount(star, ys.astype(float), K) / n
@@ -145,4 +200,4 @@ def find_saturated(image: np.ndarray, level: float | None,
                           float(params.saturation_grow_px),
                           float(params.saturation_radial_tol_px),
                           float(params.saturation_gap_px),
-                          float(params.saturation_zone_scale))
+                          float(params.saturation_zone_scale), n_none)

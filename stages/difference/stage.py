@@ -16,7 +16,8 @@ happens, with a status:
 ``frame_error``          a raw frame could not be read;
 ``too_many_candidates``  a side has more than ``max_candidates`` objects: the star match is
                          presumably wrong; ``needs_rematch`` is set, no candidates are written,
-                         and star matching (issue 4) re-initialises those frames in cold mode;
+                         and the ``rematch`` stage re-matches both frames cold and differences
+                         the pair once more (:mod:`stages.rematch`);
 ``no_history``           running average: neither side has usable earlier frames.
 
 ``n_left``/``n_right`` count the objects found on each side, -1 where the side did not run.
@@ -37,7 +38,7 @@ from .detect import DetectParams
 from .registration import RegistrationError, common_stars, fit_registration, frame_stars
 
 __all__ = ["DifferenceConfig", "DifferenceStage", "PairInputs", "difference_pair",
-           "PAIR_COLUMNS", "CANDIDATE_COLUMNS"]
+           "pair_inputs", "read_frame", "PAIR_COLUMNS", "CANDIDATE_COLUMNS"]
 
 PAIR_COLUMNS = get_artifact("difference_pairs").schema.names
 CANDIDATE_COLUMNS = get_artifact("candidates").schema.names
@@ -75,6 +76,13 @@ class DifferenceConfig:
     saturation_link_px: float = param(12.0, "saturated groups this close are one star [px]")
     saturation_zone_scale: float = param(0.3, "... plus this times the core radius cubed "
                                               "[1/px^2]")
+    saturation_counterpart_frac: float = param(
+        0.4, "a saturated group is a star only if the background (the other frame warped, "
+             "eq. 15) reaches this fraction of the saturation level near its core; a "
+             "saturated satellite has no counterpart there (parallax). 0: every group is a "
+             "star")
+    saturation_counterpart_px: int = param(3, "... within this distance of the group's "
+                                              "densest saturated pixel [px]")
     max_candidates: int = param(30, "more objects on a side => needs_rematch (Sec. 5)")
     min_common_stars: int = param(4, "fewest common matched stars to register two frames")
     max_transform_rms_px: float = param(1.0, "largest rms residual of the star transform [px]")
@@ -103,7 +111,9 @@ class DifferenceConfig:
             saturation_radial_tol_px=self.saturation_radial_tol_px,
             saturation_gap_px=self.saturation_gap_px,
             saturation_link_px=self.saturation_link_px,
-            saturation_zone_scale=self.saturation_zone_scale)
+            saturation_zone_scale=self.saturation_zone_scale,
+            saturation_counterpart_frac=self.saturation_counterpart_frac,
+            saturation_counterpart_px=self.saturation_counterpart_px)
 
     def validate(self) -> None:
         choices = {"mode": ("stereo", "running_average"), "transform": ("similarity", "rigid"),
@@ -273,11 +283,74 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
         row.update(status="too_many_candidates", needs_rematch=True, reason=(
             ", ".join(f"{n} candidates on the {s} side" for s, n in crowded.items())
             + f" (limit {cfg.max_candidates}): the star match is presumably wrong; star "
-              "matching must re-initialise these frames (cold search), then re-run"))
+              "matching must re-initialise these frames (cold search), then re-run (the "
+              "rematch stage does, once)"))
         return row, pd.DataFrame(columns=CANDIDATE_COLUMNS), results
     cands = (pd.concat(tables, ignore_index=True) if any(len(t) for t in tables)
              else pd.DataFrame(columns=CANDIDATE_COLUMNS))
     return row, cands, results
+
+
+def read_frame(io, station: str, frame: str, connection: str = "frames"):
+    """(image, None) or (None, why) for a raw frame read through a stage's ``io``."""
+    refs = io.refs(connection, station=station, frame=frame)
+    if not refs:
+        return None, f"raw frame {station}/{frame} not in the archive"
+    try:
+        image, _ = io.read(refs[0])
+    except FrameError as exc:
+        return None, str(exc)
+    return image, None
+
+
+def _earlier_frames(cal: pd.DataFrame, by_frame: pd.DataFrame, fid: str,
+                    cfg: DifferenceConfig) -> list[str]:
+    me = by_frame.loc[fid]
+    if pd.isna(me["t_mid"]):
+        return []
+    same = cal[(cal.station == me["station"]) & (cal.status == cfg.calibrated_status)
+               & cal.t_mid.notna()]
+    if me["region"] is not None:
+        same = same[same.region == me["region"]]
+    dt = (me["t_mid"] - same.t_mid).dt.total_seconds()
+    same = same[(dt > 0) & (dt <= cfg.history_max_gap_s)].assign(dt=dt)
+    return same.sort_values("dt").frame_id.head(cfg.history_frames).tolist()
+
+
+def pair_inputs(pair: dict, cal: pd.DataFrame, matches: pd.DataFrame, load_frame,
+                cfg: DifferenceConfig) -> PairInputs:
+    """What :func:`difference_pair` needs for one ``pairs`` row, from the night's
+    ``calibrations`` and ``star_matches`` tables; ``load_frame(station, frame_id)`` gives
+    (image, None) or (None, why). Frames are loaded only where they are used."""
+    pair = {k: (None if (v is None or (isinstance(v, float) and np.isnan(v))) else v)
+            for k, v in pair.items()}
+    stations = {"left": pair["left_station"], "right": pair["right_station"]}
+    images, errors, calibrated, stars, history = {}, {}, {}, {}, {}
+    by_frame = cal.drop_duplicates("frame_id").set_index("frame_id")
+    for side in ("left", "right"):
+        fid = pair.get(f"{side}_frame")
+        images[side] = errors[side] = None
+        calibrated[side] = (False, "no frame")
+        if fid is None:
+            continue
+        if fid not in by_frame.index:
+            calibrated[side] = (False, "not in calibrations")
+        else:
+            c = by_frame.loc[fid]
+            ok = c["status"] == cfg.calibrated_status
+            calibrated[side] = (bool(ok), f"calibration status {c['status']!r}"
+                                + (f" ({c['reason']})" if c["reason"] else ""))
+        stars[fid] = frame_stars(matches, fid, cfg.star_flag)
+        need = cfg.mode != "stereo" or pair.get("status") == "paired"
+        if need and calibrated[side][0]:
+            images[side], errors[side] = load_frame(stations[side], fid)
+        if cfg.mode == "running_average" and calibrated[side][0]:
+            history[side] = []
+            for hid in _earlier_frames(cal, by_frame, fid, cfg):
+                stars[hid] = frame_stars(matches, hid, cfg.star_flag)
+                img, _ = load_frame(stations[side], hid)
+                history[side].append((hid, img))
+    return PairInputs(pair, images, errors, calibrated, stars, history)
 
 
 # -- the stage --------------------------------------------------------------------------------
@@ -288,7 +361,7 @@ class DifferenceStage(Stage):
     """Satellite candidates by left/right (or running-average) difference analysis."""
 
     name = "difference"
-    version = "1"
+    version = "2"
     inputs = {
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "per frame: did star matching succeed"),
@@ -307,65 +380,14 @@ class DifferenceStage(Stage):
         pairs = io.read_one("pairs").column("pair_id").to_pylist()
         return sorted(pairs)
 
-    def _read_frame(self, io, station: str, frame: str):
-        refs = io.refs("frames", station=station, frame=frame)
-        if not refs:
-            return None, f"raw frame {station}/{frame} not in the archive"
-        try:
-            image, _ = io.read(refs[0])
-        except FrameError as exc:
-            return None, str(exc)
-        return image, None
-
     def gather(self, io, unit: str) -> PairInputs:
         """Read what pair ``unit`` needs from the archive."""
-        cfg = self.config
         pairs = io.read_one("pairs").to_pandas()
         pair = pairs[pairs.pair_id == unit].iloc[0].to_dict()
-        pair = {k: (None if (v is None or (isinstance(v, float) and np.isnan(v))) else v)
-                for k, v in pair.items()}
         cal = io.read_one("calibrations").to_pandas()
         matches = io.read_one("star_matches").to_pandas()
-        stations = {"left": pair["left_station"], "right": pair["right_station"]}
-        images, errors, calibrated, stars, history = {}, {}, {}, {}, {}
-        by_frame = cal.drop_duplicates("frame_id").set_index("frame_id")
-        for side in ("left", "right"):
-            fid = pair.get(f"{side}_frame")
-            images[side] = errors[side] = None
-            calibrated[side] = (False, "no frame")
-            if fid is None:
-                continue
-            if fid not in by_frame.index:
-                calibrated[side] = (False, "not in calibrations")
-            else:
-                c = by_frame.loc[fid]
-                ok = c["status"] == cfg.calibrated_status
-                calibrated[side] = (bool(ok), f"calibration status {c['status']!r}"
-                                    + (f" ({c['reason']})" if c["reason"] else ""))
-            stars[fid] = frame_stars(matches, fid, cfg.star_flag)
-            need = cfg.mode != "stereo" or pair.get("status") == "paired"
-            if need and calibrated[side][0]:
-                images[side], errors[side] = self._read_frame(io, stations[side], fid)
-            if cfg.mode == "running_average" and calibrated[side][0]:
-                history[side] = []
-                for hid in self._earlier_frames(cal, by_frame, fid):
-                    stars[hid] = frame_stars(matches, hid, cfg.star_flag)
-                    img, _ = self._read_frame(io, stations[side], hid)
-                    history[side].append((hid, img))
-        return PairInputs(pair, images, errors, calibrated, stars, history)
-
-    def _earlier_frames(self, cal: pd.DataFrame, by_frame: pd.DataFrame, fid: str) -> list[str]:
-        cfg = self.config
-        me = by_frame.loc[fid]
-        if pd.isna(me["t_mid"]):
-            return []
-        same = cal[(cal.station == me["station"]) & (cal.status == cfg.calibrated_status)
-                   & cal.t_mid.notna()]
-        if me["region"] is not None:
-            same = same[same.region == me["region"]]
-        dt = (me["t_mid"] - same.t_mid).dt.total_seconds()
-        same = same[(dt > 0) & (dt <= cfg.history_max_gap_s)].assign(dt=dt)
-        return same.sort_values("dt").frame_id.head(cfg.history_frames).tolist()
+        return pair_inputs(pair, cal, matches, lambda st, fid: read_frame(io, st, fid),
+                           self.config)
 
     def run_unit(self, io, unit: str) -> dict:
         row, cands, _ = difference_pair(self.gather(io, unit), self.config)
