@@ -177,13 +177,17 @@ class PredictStage(Stage):
     """SGP4 predictions for every pair: ECEF, ranges, pixels in both calibrated frames."""
 
     name = "predict"
-    version = "1"
+    version = "2"
     inputs = {
         "manifest": Connection("night_manifest", "stations, image sizes", prerequisite=True),
         "tle": Connection("tle", "the night's element sets", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs and their mid-exposure"),
         "calibrations": Connection("calibrations", "R, f per frame (pixels, in-field flags)",
                                    optional=True),
+        "calibrations_final": Connection("calibrations_final", "calibrations after the retry "
+                                         "of pairs with too many candidates (rematch stage): "
+                                         "used instead of calibrations when present",
+                                         optional=True),
     }
     outputs = {"predictions": Connection("predictions", "per pair and object near a field")}
     Config = PredictConfig
@@ -197,7 +201,7 @@ class PredictStage(Stage):
             io.log.warning("skipped element set: %s", err)
         pairs = io.read_one("pairs").to_pandas()
         pairs = pairs[pairs.status == "paired"].sort_values("pair_id")
-        refs = io.refs("calibrations")
+        refs = io.refs("calibrations_final") or io.refs("calibrations")
         cals = io.read(refs[0]).to_pandas() if refs else None
         st_l, st_r = manifest.left, manifest.right
         o_l = Station(st_l.id, st_l.lat_deg, st_l.lon_deg, st_l.height_m).itrs_km

@@ -24,13 +24,16 @@ class ReportStage(Stage):
     """Range comparison per object and frame (Table 2, Figs. 16-18) and the night report."""
 
     name = "report"
-    version = "1"
+    version = "2"
     inputs = {
         "pairs": Connection("pairs", "pairs and their regions"),
         "predictions": Connection("predictions", "predicted ranges and in-field flags"),
         "detections": Connection("detections", "measured ranges, identified"),
         "pair_status": Connection("triangulation_pairs", "which pairs were ranged, or why not"),
         "calibrations": Connection("calibrations", "calibration quality", optional=True),
+        "calibrations_final": Connection("calibrations_final", "calibration quality after the "
+                                         "retry (rematch stage): used instead when present",
+                                         optional=True),
         "frames": Connection("raw_frame", "cutouts of example detections", optional=True),
     }
     outputs = {
@@ -58,7 +61,7 @@ class ReportStage(Stage):
             g = frames[frames.object_id == r.object_id]
             plots.append((r.name, range_plot(f"{r.name} ({r.object_id})", g)))
         cal_png = None
-        refs = io.refs("calibrations")
+        refs = io.refs("calibrations_final") or io.refs("calibrations")
         if refs:
             cal = io.read(refs[0]).to_pandas()
             if len(cal) and "rms_px" in cal:

@@ -7,6 +7,18 @@ fallback), :mod:`.rotation` (Wahba/SVD R, reprojection refinement, the paper's e
 is the stage wrapper.
 """
 
+from .calibrate import (
+    CALIBRATION_COLUMNS,
+    MATCH_COLUMNS,
+    FrameResult,
+    MatchSettings,
+    ReferenceStars,
+    calibrate_frame,
+    failed_result,
+    result_tables,
+)
 from .stage import CalibrateConfig, CalibrateStage
 
-__all__ = ["CalibrateConfig", "CalibrateStage"]
+__all__ = ["CALIBRATION_COLUMNS", "MATCH_COLUMNS", "CalibrateConfig", "CalibrateStage",
+           "FrameResult", "MatchSettings", "ReferenceStars", "calibrate_frame",
+           "failed_result", "result_tables"]

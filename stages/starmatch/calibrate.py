@@ -39,7 +39,8 @@ from .search import Pyramid, SearchSpace, coarse_factor, search
 from .wcs import WCS_COLUMNS, fit_tan_wcs
 
 __all__ = ["ReferenceStars", "MatchSettings", "FrameState", "FrameResult", "SkyCache",
-           "calibrate_frame", "calibrate_run", "split_runs", "CALIBRATION_COLUMNS", "MATCH_COLUMNS"]
+           "calibrate_frame", "calibrate_run", "split_runs", "result_tables",
+           "CALIBRATION_COLUMNS", "MATCH_COLUMNS"]
 
 OUTLIER, CROWDED = "outlier", "crowded"
 _R_COLS = [f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
@@ -472,3 +473,14 @@ def calibrate_run(load_frames, stars: ReferenceStars | None, s: MatchSettings,
         res.row["run_id"] = run_id
         out.append(res)
     return out
+
+
+def result_tables(results: list[FrameResult]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The ``calibrations`` and ``star_matches`` rows of some frames' results."""
+    cal = pd.DataFrame([r.row for r in results], columns=CALIBRATION_COLUMNS)
+    parts = [r.matches for r in results if len(r.matches)]
+    matches = (pd.concat(parts, ignore_index=True) if parts
+               else pd.DataFrame(columns=MATCH_COLUMNS))
+    for col in ("stars_predicted", "stars_matched", "stars_used"):
+        cal[col] = cal[col].astype("int32")
+    return cal, matches

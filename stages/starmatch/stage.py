@@ -23,6 +23,7 @@ from .calibrate import (
     MatchSettings,
     ReferenceStars,
     calibrate_run,
+    result_tables,
     split_runs,
 )
 
@@ -157,11 +158,6 @@ class CalibrateStage(Stage):
                 yield header, image
 
         results = calibrate_run(frames(), stars, self.config.settings(), unit)
-        cal = pd.DataFrame([r.row for r in results], columns=CALIBRATION_COLUMNS)
-        parts = [r.matches for r in results if len(r.matches)]
-        matches = (pd.concat(parts, ignore_index=True) if parts
-                   else pd.DataFrame(columns=MATCH_COLUMNS))
-        for col in ("stars_predicted", "stars_matched", "stars_used"):
-            cal[col] = cal[col].astype("int32")
+        cal, matches = result_tables(results)
         return {"calibrations": cal, "matches": matches}
 

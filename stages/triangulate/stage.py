@@ -80,9 +80,16 @@ def sigma_calibration_px(row, floor: float) -> float:
 
 _CACHE: dict[tuple, pd.DataFrame] = {}
 
+#: Inputs that the ``rematch`` stage finalises: its table, when there is one, replaces the first.
+_FINAL = {"calibrations": "calibrations_final", "candidates": "candidates_final",
+          "difference_pairs": "difference_pairs_final"}
+
 
 def _table(io, connection: str) -> pd.DataFrame | None:
-    """The night's table of an input (None if absent), cached by path, size and mtime."""
+    """The night's table of an input (None if absent), cached by path, size and mtime; for
+    the inputs the ``rematch`` stage finalises, its final table when there is one."""
+    if connection in _FINAL and io.refs(_FINAL[connection]):
+        connection = _FINAL[connection]
     refs = io.refs(connection)
     if not refs:
         return None
@@ -105,7 +112,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "4"
+    version = "5"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
@@ -114,6 +121,16 @@ class TriangulateStage(Stage):
         "candidates": Connection("candidates", "candidate blobs of both sides", optional=True),
         "difference_pairs": Connection("difference_pairs", "differencing status per pair",
                                        optional=True),
+        "calibrations_final": Connection("calibrations_final", "calibrations after the retry "
+                                         "of pairs with too many candidates (rematch stage): "
+                                         "used instead of calibrations when present",
+                                         optional=True),
+        "candidates_final": Connection("candidates_final", "candidates after the retry: used "
+                                       "instead of candidates when present", optional=True),
+        "difference_pairs_final": Connection("difference_pairs_final", "final differencing "
+                                             "status per pair, retried or not: used instead "
+                                             "of difference_pairs when present",
+                                             optional=True),
         "predictions": Connection("predictions", "predicted positions, for identification",
                                   optional=True),
     }
@@ -198,6 +215,9 @@ class TriangulateStage(Stage):
                 why = d.iloc[0].reason
                 return not_ranged(f"differencing failed ({d.iloc[0].status}"
                                   + (f": {why}" if isinstance(why, str) and why else "") + ")")
+            if len(d) and bool(d.iloc[0].get("retried", False)):
+                status["reason"] = (f"{d.iloc[0].first_status} at first; "
+                                    f"{d.iloc[0].reason}")
         cand = _table(io, "candidates")
         if cand is None:
             return not_ranged("no candidates for this night (run the differencing stage)")
