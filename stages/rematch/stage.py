@@ -42,6 +42,7 @@ from stages.starmatch import (
     calibrate_frame,
     failed_result,
     result_tables,
+    with_starting_focal,
 )
 
 __all__ = ["RematchConfig", "RematchStage", "RETRY_RUN_ID"]
@@ -84,8 +85,10 @@ class RematchStage(Stage):
     """Cold star re-match and one re-differencing of each pair with too many candidates."""
 
     name = "rematch"
-    version = "1"
+    version = "2"
     inputs = {
+        "manifest": Connection("night_manifest", "the cameras' focal lengths",
+                               prerequisite=True),
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "the first calibrations"),
         "star_matches": Connection("star_matches", "the first star matches"),
@@ -126,6 +129,8 @@ class RematchStage(Stage):
         except FrameError as exc:
             return failed_result(io.read_header(refs[0]), "failed",
                                  f"unreadable frame: {exc}"), None
+        header = with_starting_focal(header, io.manifest,
+                                     self.calibrate_config().focal_source)
         region = header.region
         if region not in cache:
             found = io.refs("reference_stars", region=region) if region else []

@@ -17,8 +17,8 @@ from .calibrate import (
     failed_result,
     result_tables,
 )
-from .stage import CalibrateConfig, CalibrateStage
+from .stage import CalibrateConfig, CalibrateStage, with_starting_focal
 
 __all__ = ["CALIBRATION_COLUMNS", "MATCH_COLUMNS", "CalibrateConfig", "CalibrateStage",
            "FrameResult", "MatchSettings", "ReferenceStars", "calibrate_frame",
-           "failed_result", "result_tables"]
+           "failed_result", "result_tables", "with_starting_focal"]

@@ -66,11 +66,30 @@ class CalibrateConfig:
     correlation: str = param("auto", "search correlation: 'auto', 'sparse' or 'fft'")
     max_gap_s: float = param(120.0, "a gap longer than this between frames starts a new run "
                                     "(cold) [s]")
+    focal_source: str = param("manifest", "starting focal length: 'manifest' (the camera's "
+                                          "focal_px in night.toml, e.g. refined by `skyrange "
+                                          "calibrate focal --night`) or 'header' (each "
+                                          "frame's FOCALPX)")
 
     def settings(self) -> MatchSettings:
         d = dataclasses.asdict(self)
+        d.pop("focal_source")
         d["warm_ranges_px"] = (d.pop("warm_range_px"), d.pop("warm_widen_px"))
         return MatchSettings(**d)
+
+
+def with_starting_focal(header, manifest, source: str):
+    """The frame's header with the focal length calibration starts from.
+
+    ``source`` 'manifest': the camera's ``focal_px`` in night.toml (where ``skyrange calibrate
+    focal --night --write-manifest`` puts a refined value); 'header': the frame's FOCALPX.
+    """
+    if source not in ("manifest", "header"):
+        raise ValueError(f"calibrate: focal_source must be 'manifest' or 'header', got "
+                         f"{source!r}")
+    if source == "header" or header.station not in {s.id for s in manifest.stations}:
+        return header
+    return dataclasses.replace(header, focal_px=manifest.station(header.station).camera.focal_px)
 
 
 def _unit_id(station: str, region: str | None, frame_id: str) -> str:
@@ -82,7 +101,7 @@ class CalibrateStage(Stage):
     """Matches the reference stars in every frame and calibrates its rotation R (and WCS)."""
 
     name = "calibrate"
-    version = "1"
+    version = "2"
     inputs = {
         "manifest": Connection("night_manifest", "the night's stations and regions",
                                prerequisite=True),
@@ -148,6 +167,11 @@ class CalibrateStage(Stage):
         if found:
             stars = ReferenceStars.from_table(io.read(found[0]))
 
+        manifest = io.manifest
+
+        def with_focal(header):
+            return with_starting_focal(header, manifest, self.config.focal_source)
+
         def frames():
             for ref in refs:
                 try:
@@ -155,7 +179,7 @@ class CalibrateStage(Stage):
                 except FrameError as exc:
                     yield io.read_header(ref), f"unreadable frame: {exc}"
                     continue
-                yield header, image
+                yield with_focal(header), image
 
         results = calibrate_run(frames(), stars, self.config.settings(), unit)
         cal, matches = result_tables(results)
