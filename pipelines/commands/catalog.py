@@ -250,10 +250,8 @@ def _print_night_report(report: dict, results) -> None:
         for st, c in changed.items():
             print(f"manifest: {st} camera focal_px {c['old_px']:,.2f} -> {c['new_px']:,.2f} px "
                   f"({c['change_px']:+,.2f} px)")
-        print("note: the manifest is an input of the calibrate stage, so the next run re-runs "
-              "it; but calibrate takes its starting f from each frame's FOCALPX header and "
-              "does not fit f (fit_focal=False), so its calibrations keep the old f until the "
-              "frames' FOCALPX or the calibrate stage changes")
+        print("the calibrate stage starts from the manifest's focal_px: the next "
+              "`skyrange run` re-calibrates the night with the new focal lengths")
 
 
 # --------------------------------------------------------------------------------------------
