@@ -18,7 +18,7 @@ from typing import Any
 import stages as _stages  # noqa: F401  (registers the product's stages)
 from schemas import ENV_VAR, Archive
 from schemas.errors import ContractError
-from stages.base import STAGES
+from stages.base import STAGES, Stage
 
 from . import commands
 from .audit import audit_night
@@ -126,7 +126,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print("no stages registered: nothing to run")
         return 0
     t0 = time.time()
-    with make_executor(args.workers, args.scheduler) as executor:
+    split = any(cls.run_unit is not Stage.run_unit for cls in chosen)
+    with make_executor(args.workers, args.scheduler, start_now=split) as executor:
         reports = run_nights(archive, args.nights, stages=chosen, configs=configs,
                              force=args.force, executor=executor, progress=Progress())
     for report in reports:

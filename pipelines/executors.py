@@ -66,11 +66,12 @@ class DaskExecutor:
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None,
-                  memory_limit: str = "auto"):
+                  memory_limit: str = "auto", start_now: bool = False):
     """An executor: ``scheduler`` (tcp://HOST:PORT) > ``workers`` (1 = serial) > machine size.
 
     A LocalCluster gets one single-threaded worker process per core (the image maths holds
-    the GIL in places, and per-process memory stays bounded).
+    the GIL in places, and per-process memory stays bounded). ``start_now`` starts it in the
+    background at once (when the work will need it); otherwise on first use.
     """
     if scheduler:
         from distributed import Client
@@ -80,35 +81,57 @@ def make_executor(workers: int | None = None, scheduler: str | None = None,
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n <= 1:
         return SerialExecutor()
-    return LocalClusterExecutor(n, memory_limit)
+    return LocalClusterExecutor(n, memory_limit, start_now)
 
 
 class LocalClusterExecutor(DaskExecutor):
-    """A LocalCluster started on first use, so runs with nothing to split start no cluster."""
+    """A LocalCluster started in the background as soon as the executor is made, so that its
+    start (and each worker's imports, preloaded) overlaps the first, serial stages."""
 
-    def __init__(self, n_workers: int, memory_limit: str = "auto"):
+    def __init__(self, n_workers: int, memory_limit: str = "auto", start_now: bool = True):
         self.workers = n_workers
         self._memory_limit = memory_limit
-        self._lock = threading.Lock()
-        self.client = None
         self._owns = True
+        self.client = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._start, name="skyrange-cluster",
+                                        daemon=True)
+        self._lock = threading.Lock()
+        if start_now:
+            self._thread.start()
+
+    def _start(self) -> None:
+        try:
+            from distributed import Client, LocalCluster
+
+            log.info("starting a LocalCluster of %d workers", self.workers)
+            cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                   processes=True, dashboard_address=None,
+                                   memory_limit=self._memory_limit,
+                                   silence_logs=logging.WARNING,
+                                   preload=["pipelines.worker_preload"])
+            self.client = Client(cluster)
+        except BaseException as exc:  # reported to the first caller
+            self._error = exc
+
+    def _ready(self) -> None:
+        with self._lock:
+            if not self._thread.is_alive() and self.client is None and self._error is None:
+                self._thread.start()
+        self._thread.join()
+        if self._error is not None:
+            raise RuntimeError(f"the dask LocalCluster did not start: {self._error}") \
+                from self._error
 
     def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
         calls = list(calls)
         if not calls:
             return iter(())
-        with self._lock:
-            if self.client is None:
-                from distributed import Client, LocalCluster
-
-                log.info("starting a LocalCluster of %d workers", self.workers)
-                cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       memory_limit=self._memory_limit,
-                                       silence_logs=logging.WARNING)
-                self.client = Client(cluster)
+        self._ready()
         return super().map_unordered(fn, calls)
 
     def close(self) -> None:
+        if self._thread.ident is not None:
+            self._thread.join()
         if self.client is not None:
             super().close()

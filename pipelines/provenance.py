@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import json
+import os
 import platform
 import socket
 import subprocess
@@ -27,12 +28,29 @@ _PACKAGES = ("numpy", "pandas", "pyarrow", "opencv-python-headless", "scipy", "d
 FileRecord = dict[str, Any]
 
 
+_HASHES: dict[tuple, str] = {}
+
+
+def content_hash(path: Path) -> str:
+    """sha256 of a file, remembered for this process by (path, inode, size, mtime).
+
+    A night's stages all hash the same raw frames; the file's identity and time change with
+    any rewrite (atomic writes replace the inode), so a remembered hash is never stale.
+    """
+    st = os.stat(path)
+    key = (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    digest = _HASHES.get(key)
+    if digest is None:
+        digest = _HASHES[key] = sha256_file(path)
+    return digest
+
+
 def file_record(archive_root: Path, artifact: str, data_id: dict[str, str],
                 path: Path) -> FileRecord:
     """One file: artifact type, data id, path relative to the root, sha256, size."""
     return {"artifact": artifact, "data_id": dict(sorted(data_id.items())),
             "path": Path(path).resolve().relative_to(archive_root.resolve()).as_posix(),
-            "sha256": sha256_file(path), "size": Path(path).stat().st_size}
+            "sha256": content_hash(path), "size": Path(path).stat().st_size}
 
 
 @functools.cache

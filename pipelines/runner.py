@@ -208,7 +208,7 @@ def _is_current(record: dict | None, stage: Stage, params: dict, inputs: list[di
         return False, "inputs changed"
     for out in record.get("outputs", []):
         path = archive.root / out["path"]
-        if not path.is_file() or sha256_file(path) != out["sha256"]:
+        if not path.is_file() or prov.content_hash(path) != out["sha256"]:
             return False, f"output {out['path']} missing or changed"
     changed = external_changes(record, archive)
     if changed:
@@ -353,7 +353,9 @@ def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inpu
         progress(io.night, stage.name, len(done), len(units))
     calls = [(stage, str(io.archive.root), io.night, u) for u in todo]
     for unit, result in executor.map_unordered(_run_unit, calls):
-        with atomic_write(parts / f"{unit}.pkl") as fh:
+        # Scratch: no fsync. A part lost to a power cut is recomputed; a torn one fails to
+        # unpickle above and is recomputed too.
+        with atomic_write(parts / f"{unit}.pkl", durable=False) as fh:
             pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
         done[unit] = result
         if progress:

@@ -68,7 +68,7 @@ def test_bench_night_end_to_end(night_100, tmp_path):
     assert serial["error"] is None
 
     two = _copy(archive, night, tmp_path / "two")
-    with make_executor(workers=2) as executor:
+    with make_executor(workers=2, start_now=True) as executor:
         t0 = time.perf_counter()
         (report,) = run_nights(two, [night], executor=executor)
         parallel_s = time.perf_counter() - t0

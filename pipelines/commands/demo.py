@@ -37,7 +37,7 @@ def _run(args: argparse.Namespace) -> int:
               f"{night} in {result.seconds:.1f} s -> {result.root}")
     else:
         print(f"night {night} is already in {archive.root} (use --fresh to simulate it again)")
-    with make_executor(args.workers) as executor:
+    with make_executor(args.workers, start_now=True) as executor:
         (report,) = run_nights(archive, [night], executor=executor, progress=Progress())
     for r in report.results:
         print(f"  stage {r.stage:12s} {r.status:8s} {r.seconds:6.2f} s")
