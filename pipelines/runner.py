@@ -322,6 +322,18 @@ def _run_unit(stage: Stage, root: str, night: str, unit: str) -> tuple[str, Any]
     return unit, stage.run_unit(io, unit)
 
 
+def _run_batch(stage: Stage, root: str, night: str, units: tuple[str, ...]) -> list:
+    """Several units in one task: a task costs the scheduler ~10 ms, as much as a small unit."""
+    io = _ReadOnlyIO(stage, Archive(root), night)
+    return [(unit, stage.run_unit(io, unit)) for unit in units]
+
+
+def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
+    """About eight tasks per worker (for balance); one unit per task without a cluster."""
+    size = 1 if workers <= 1 else max(1, len(units) // (8 * workers))
+    return [tuple(units[i:i + size]) for i in range(0, len(units), size)]
+
+
 def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: list,
                executor, progress) -> None:
     """Run the units not yet done, keeping each result as a scratch part until the merge.
@@ -351,13 +363,15 @@ def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inpu
                  len(done), len(units))
     if progress:
         progress(io.night, stage.name, len(done), len(units))
-    calls = [(stage, str(io.archive.root), io.night, u) for u in todo]
-    for unit, result in executor.map_unordered(_run_unit, calls):
-        # Scratch: no fsync. A part lost to a power cut is recomputed; a torn one fails to
-        # unpickle above and is recomputed too.
-        with atomic_write(parts / f"{unit}.pkl", durable=False) as fh:
-            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
-        done[unit] = result
+    calls = [(stage, str(io.archive.root), io.night, batch)
+             for batch in _batches(todo, getattr(executor, "workers", 1))]
+    for batch in executor.map_unordered(_run_batch, calls):
+        for unit, result in batch:
+            # Scratch: no fsync. A part lost to a power cut is recomputed; a torn one fails to
+            # unpickle above and is recomputed too.
+            with atomic_write(parts / f"{unit}.pkl", durable=False) as fh:
+                pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            done[unit] = result
         if progress:
             progress(io.night, stage.name, len(done), len(units))
     stage.merge(io, [(u, done[u]) for u in units])
