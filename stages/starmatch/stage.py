@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
 from schemas import FrameError
@@ -66,6 +67,9 @@ class CalibrateConfig:
     correlation: str = param("auto", "search correlation: 'auto', 'sparse' or 'fft'")
     max_gap_s: float = param(120.0, "a gap longer than this between frames starts a new run "
                                     "(cold) [s]")
+    max_run_frames: int = param(24, "a run of more frames is cut into runs of at most this "
+                                    "many, each starting cold (0.1-0.2 s), so that a long run "
+                                    "does not hold up the night on one worker [frames]")
     focal_source: str = param("manifest", "starting focal length: 'manifest' (the camera's "
                                           "focal_px in night.toml, e.g. refined by `skyrange "
                                           "calibrate focal --night`) or 'header' (each "
@@ -74,6 +78,7 @@ class CalibrateConfig:
     def settings(self) -> MatchSettings:
         d = dataclasses.asdict(self)
         d.pop("focal_source")
+        d.pop("max_run_frames")
         d["warm_ranges_px"] = (d.pop("warm_range_px"), d.pop("warm_widen_px"))
         return MatchSettings(**d)
 
@@ -101,7 +106,7 @@ class CalibrateStage(Stage):
     """Matches the reference stars in every frame and calibrates its rotation R (and WCS)."""
 
     name = "calibrate"
-    version = "2"
+    version = "3"
     inputs = {
         "manifest": Connection("night_manifest", "the night's stations and regions",
                                prerequisite=True),
@@ -136,10 +141,13 @@ class CalibrateStage(Stage):
                          "t_mid": pd.Timestamp(h.t_mid.utc.datetime64, tz="UTC"), "ref": ref})
         frames = pd.DataFrame(rows, columns=["frame_id", "station", "region", "t_mid", "ref"])
         runs = {}
-        for run in split_runs(frames, self.config.max_gap_s):
-            first = frames.iloc[run[0]]
-            runs[_unit_id(first.station, first.region, first.frame_id)] = (
-                first.region, [frames.ref.iloc[i] for i in run])
+        cap = max(int(self.config.max_run_frames), 1)
+        for whole in split_runs(frames, self.config.max_gap_s):
+            pieces = -(-len(whole) // cap)
+            for run in np.array_split(np.asarray(whole), pieces):
+                first = frames.iloc[int(run[0])]
+                runs[_unit_id(first.station, first.region, first.frame_id)] = (
+                    first.region, [frames.ref.iloc[int(i)] for i in run])
         plan = (runs, invalid)
         self._plan_cache = (io.night, plan)
         return plan

@@ -1,4 +1,4 @@
-"""Calibration starts from the manifest's focal length (where a refined value goes)."""
+"""Calibrate stage options: the starting focal length, and runs cut for parallel work."""
 
 from __future__ import annotations
 
@@ -48,3 +48,14 @@ def test_calibration_can_start_from_the_frame_headers(night_with_refined_focal, 
     truth = small_night[0].manifest(night)
     for station, row in _focal(archive, night).iterrows():
         assert row["min"] == pytest.approx(truth.station(station).camera.focal_px)
+
+
+def test_long_runs_are_cut_so_they_spread_over_workers(small_night):
+    from pipelines.runner import _ReadOnlyIO
+
+    archive, night = small_night
+    stage = CalibrateStage(CalibrateConfig(max_run_frames=4))
+    units = stage.units(_ReadOnlyIO(stage, archive, night))
+    assert len(units) == 6  # 10 frames per station -> runs of 4, 3 and 3
+    sizes = sorted(len(stage._plan(_ReadOnlyIO(stage, archive, night))[0][u][1]) for u in units)
+    assert sizes == [3, 3, 3, 3, 4, 4]
