@@ -25,6 +25,7 @@ from typing import Any
 from schemas import (
     Archive,
     DataRef,
+    FrameError,
     NightManifest,
     atomic_write,
     get_artifact,
@@ -120,6 +121,16 @@ def input_records(stage: Stage | type[Stage], archive: Archive, night: str) -> l
     return sorted(records, key=lambda r: (r["artifact"], r["path"]))
 
 
+def _check_frame_ids(ref: DataRef, header: Any) -> Any:
+    """A raw frame's STATION and FRAMEID must be those of its archive path."""
+    ids = ref.id
+    if header.station != ids.get("station") or header.frame_id != ids.get("frame"):
+        raise FrameError(ref.path, f"header says station {header.station!r} frame "
+                                   f"{header.frame_id!r}, the archive path says "
+                                   f"{ids.get('station')!r} {ids.get('frame')!r}")
+    return header
+
+
 class ArchiveIO(StageIO):
     """The StageIO the runner gives a stage: reads from ``archive``, writes to ``out``."""
 
@@ -151,7 +162,10 @@ class ArchiveIO(StageIO):
         if get_artifact(ref.artifact).storage == "parquet":
             st = ref.path.stat()
             return _read_table_cached(ref.artifact, str(ref.path), st.st_mtime_ns, st.st_size)
-        return read_artifact(ref.artifact, ref.path)
+        data = read_artifact(ref.artifact, ref.path)
+        if ref.artifact == "raw_frame":
+            _check_frame_ids(ref, data[1])
+        return data
 
     def depend(self, path: Any) -> None:
         record = external_record(self.archive, Path(path))
@@ -163,7 +177,7 @@ class ArchiveIO(StageIO):
         if ref.artifact not in {c.artifact for c in self.stage.inputs.values()}:
             raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
                                 "not declare as an input")
-        return read_raw_header(ref.path)
+        return _check_frame_ids(ref, read_raw_header(ref.path))
 
     def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
         conn = self._conn("outputs", connection)

@@ -102,10 +102,6 @@ class PairStage(Stage):
         for ref in io.refs("frames"):
             try:
                 h = io.read_header(ref)
-                if h.station != ref["station"] or h.frame_id != ref["frame"]:
-                    raise FrameError(ref.path, f"header says station {h.station!r} frame "
-                                               f"{h.frame_id!r}, the archive path says "
-                                               f"{ref['station']!r} {ref['frame']!r}")
             except FrameError as exc:
                 bad.append((ref, str(exc)))
                 continue
