@@ -102,32 +102,32 @@ class MergeReport:
 # Manifests
 # ------------------------------------------------------------------------------------------
 
+def _union_by_id(kind: str, mine: tuple, theirs: tuple, problems: list[str]) -> list:
+    """``mine`` plus the entries of ``theirs`` with new ids; an id with other values keeps
+    ``mine`` and is reported in ``problems``."""
+    out = list(mine)
+    for item in theirs:
+        have = next((x for x in out if x.id == item.id), None)
+        if have is None:
+            out.append(item)
+        elif have != item:
+            problems.append(f"{kind} {item.id} differs between the manifests (kept this "
+                            f"archive's): {have} / {item}")
+    return out
+
+
 def combine_manifests(dest: NightManifest, src: NightManifest) -> tuple[NightManifest, list[str]]:
     """``dest`` with the stations, regions and schedule entries of ``src`` it lacks; the
     problems (the same id with other values), where ``dest``'s values are kept."""
     problems = []
     if dest.night != src.night:
         raise ContractError(f"cannot merge night {src.night!r} into night {dest.night!r}")
-    stations = list(dest.stations)
-    for st in src.stations:
-        mine = next((s for s in stations if s.id == st.id), None)
-        if mine is None:
-            stations.append(st)
-        elif mine != st:
-            problems.append(f"station {st.id} differs between the manifests (kept this "
-                            f"archive's): {mine} / {st}")
+    stations = _union_by_id("station", dest.stations, src.stations, problems)
     sides = [s.side for s in stations if s.side]
     if len(sides) != len(set(sides)):
         problems.append(f"two stations claim the same side: "
                         f"{', '.join(f'{s.id}={s.side}' for s in stations)}")
-    regions = list(dest.regions)
-    for r in src.regions:
-        mine = next((x for x in regions if x.id == r.id), None)
-        if mine is None:
-            regions.append(r)
-        elif mine != r:
-            problems.append(f"region {r.id} differs between the manifests (kept this "
-                            f"archive's): {mine} / {r}")
+    regions = _union_by_id("region", dest.regions, src.regions, problems)
     schedule = list(dest.schedule) + [e for e in src.schedule if e not in dest.schedule]
     files = {}
     for key in ("tle_file", "catalog_file"):
