@@ -41,7 +41,8 @@ from stages.base import STAGES, Stage, StageIO
 from . import provenance as prov
 from .executors import SerialExecutor
 
-__all__ = ["RunResult", "run_stage", "stage_order", "input_records", "ArchiveIO", "MissingInput"]
+__all__ = ["RunResult", "run_stage", "stage_order", "input_records", "ArchiveIO", "MissingInput",
+           "StaleInput", "check_producers_current"]
 
 log = logging.getLogger("skyrange.runner")
 
@@ -111,6 +112,40 @@ def input_refs(stage: Stage | type[Stage], archive: Archive, night: str) -> dict
                                f"instance for night {night} (looked for {template}); {hint}")
         out[key] = refs
     return out
+
+
+class StaleInput(ContractError):
+    """An input was made from inputs that have changed since: its producer must run first."""
+
+
+def check_producers_current(stage: Stage | type[Stage], archive: Archive, night: str, *,
+                            strict: bool = False) -> None:
+    """Warn (or with ``strict``, refuse) when an input's producing stage ran before its own
+    inputs last changed.
+
+    Running one stage by hand after an upstream one (``--stage``) would otherwise read a
+    stale table made before the upstream change; the whole-night run orders stages so this
+    never happens. A warning, not a refusal by default: a stage may be run alone on purpose, to
+    see how it meets a damaged input (a frame corrupted after pairing).
+    """
+    producers = _producers()
+    for conn in stage.inputs.values():
+        name = producers.get(conn.artifact)
+        if name is None or name == stage.name:
+            continue
+        record = prov.read_record(archive.provenance_path(night, name))
+        if record is None:
+            continue
+        for rec in record.get("inputs", []):
+            path = archive.root / rec["path"]
+            if not path.is_file() or prov.content_hash(path) != rec["sha256"]:
+                message = (f"stage {stage.name}: input {conn.artifact} is stale: stage {name} "
+                           f"made it before {rec['path']} changed; run stage {name!r} first "
+                           "(or the whole night)")
+                if strict:
+                    raise StaleInput(message)
+                log.warning("%s %s", night, message)
+                break
 
 
 def input_records(stage: Stage | type[Stage], archive: Archive, night: str) -> list[dict]:
@@ -263,6 +298,8 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
     archive.night_dir(night)
     target = out or archive
     params = _params(stage)
+    if out is None:
+        check_producers_current(stage, archive, night)
     inputs = input_records(stage, archive, night)
     rec_path = target.provenance_path(night, stage.name)
     previous = prov.read_record(rec_path)

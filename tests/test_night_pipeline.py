@@ -137,3 +137,18 @@ def test_per_pair_status_counts_the_detections(serial_run):
                         archive.path("triangulation_pairs", night=night)).to_pandas()
     assert status.n_detections.sum() == report.summary["tables"]["detections"]
     assert (status.n_left[status.status == "ok"] > 0).all()
+
+
+def test_a_stage_run_alone_on_a_stale_input_is_flagged(small_night, tmp_path, caplog):
+    from pipelines.runner import StaleInput, check_producers_current, run_stage
+    from stages.base import STAGES
+
+    archive, night = _copy(small_night, tmp_path / "a")
+    run_nights(archive, [night])
+    tle = archive.path("tle", night=night)
+    tle.write_text(tle.read_text().replace("GPS TEST", "GPS RENAMED"))
+    run_stage(STAGES["triangulate"](), archive, night, force=True)
+    assert "run stage 'predict' first" in caplog.text
+    with pytest.raises(StaleInput, match="input predictions is stale"):
+        check_producers_current(STAGES["triangulate"], archive, night, strict=True)
+    check_producers_current(STAGES["predict"], archive, night, strict=True)  # tle: no producer
