@@ -212,7 +212,9 @@ class ArchiveIO(StageIO):
         if ref.artifact not in {c.artifact for c in self.stage.inputs.values()}:
             raise ContractError(f"stage {self.stage.name}: reads {ref.artifact}, which it does "
                                 "not declare as an input")
-        return _check_frame_ids(ref, read_raw_header(ref.path))
+        st = ref.path.stat()
+        return _check_frame_ids(ref, _read_header_cached(str(ref.path), st.st_ino,
+                                                         st.st_mtime_ns, st.st_size))
 
     def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
         conn = self._conn("outputs", connection)
@@ -229,6 +231,14 @@ class ArchiveIO(StageIO):
                                     "Connection('night_manifest', prerequisite=True) as an input")
             self._manifest = self.archive.manifest(self.night)
         return self._manifest
+
+
+@functools.lru_cache(maxsize=16384)
+def _read_header_cached(path: str, inode: int, mtime_ns: int, size: int) -> Any:
+    """A frame's header is parsed once per process (catalog, pair, calibrate and predict all
+    read it; astropy takes ~3 ms a header). The key changes with any rewrite of the file;
+    :class:`~schemas.FrameHeader` is frozen, so sharing it is safe."""
+    return read_raw_header(path)
 
 
 @functools.lru_cache(maxsize=16)

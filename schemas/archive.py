@@ -115,6 +115,11 @@ class Archive:
         extra = [d for d in fixed if d not in art.dimensions]
         if extra:
             raise ContractError(f"artifact {art.name} has no dimensions {extra}")
+        fields = [f for _, f, _, _ in string.Formatter().parse(art.template) if f]
+        if all(f in fixed for f in fields):  # one instance: no directory walk
+            p = self.root / art.template.format(**fixed)
+            return ([DataRef(art.name, tuple((d, fixed[d]) for d in art.dimensions), p)]
+                    if p.is_file() else [])
         glob_parts, regex_parts = [], []
         for literal, fld, _, _ in string.Formatter().parse(art.template):
             glob_parts.append(_glob_escape(literal))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,17 +162,40 @@ def parse_header(header: fits.Header, path: object = "<header>") -> FrameHeader:
         telescop=v["TELESCOP"], region=region, imagetyp=v["IMAGETYP"].upper())
 
 
+def _data_bytes(hdu) -> int:
+    """Bytes the HDU's header announces for its data (without the padding to 2880)."""
+    if isinstance(hdu, fits.CompImageHDU):  # a binary table (and heap) on disk
+        return int(hdu.fileinfo()["datSpan"])
+    h = hdu.header
+    axes = [int(h.get(f"NAXIS{i + 1}", 0)) for i in range(int(h.get("NAXIS", 0)))]
+    return abs(int(h.get("BITPIX", 8))) // 8 * math.prod(axes) if axes else 0
+
+
 def _image_hdu(hdul: fits.HDUList, path: object):
     for hdu in hdul:
         if isinstance(hdu, fits.CompImageHDU) or (
                 isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.header.get("NAXIS", 0)):
+            # A truncated file (a copy cut short, a disk that filled) still has a readable
+            # header: only the length tells, so header-only readers check it too.
+            need = hdu.fileinfo()["datLoc"] + _data_bytes(hdu)
+            size = Path(path).stat().st_size if isinstance(path, (str, os.PathLike)) else None
+            if size is not None and size < need:
+                raise FrameError(path, f"truncated: the file has {size} bytes, its header "
+                                       f"announces {need}")
             return hdu
+    size = Path(path).stat().st_size if isinstance(path, (str, os.PathLike)) else 0
+    if size % 2880:
+        raise FrameError(path, f"no image HDU: truncated (the file has {size} bytes, not whole "
+                               "2880-byte FITS blocks)")
     raise FrameError(path, "no image HDU (primary and extensions hold no data)")
 
 
 def _open(path: str | os.PathLike):
     try:
-        return fits.open(path, memmap=False, lazy_load_hdus=False)
+        with warnings.catch_warnings():
+            # truncation is reported by _image_hdu as a FrameError, not as a log warning
+            warnings.filterwarnings("ignore", message="File may have been truncated")
+            return fits.open(path, memmap=False, lazy_load_hdus=False)
     except FileNotFoundError:
         raise FrameError(path, "file not found") from None
     except (OSError, ValueError, TypeError) as exc:
@@ -210,11 +234,14 @@ def read_raw_frame(path: str | os.PathLike) -> tuple[np.ndarray, FrameHeader]:
 
 
 def write_raw_frame(path: str | os.PathLike, image: np.ndarray, header: FrameHeader,
-                    *, compress: bool = True, extra: fits.Header | None = None) -> Path:
-    """Write a raw frame atomically: lossless tile compression by default.
+                    *, compress: bool = False, extra: fits.Header | None = None) -> Path:
+    """Write a raw frame atomically, as the contract says: the image in the primary HDU.
 
-    Integer images use Rice (lossless); float32 images use GZIP_2 without quantisation
-    (Rice on floats would quantise, i.e. lose data).
+    Uncompressed by default: a 2352 x 1568 frame then reads in about 1 ms, against about 30 ms
+    to decode the Rice-compressed one (half the size), and the night pipeline reads every frame
+    twice (star matching, differencing). ``compress=True`` trades that for disk: integer
+    images use Rice (lossless), float32 images GZIP_2 without quantisation (Rice on floats
+    would quantise, i.e. lose data). The reader takes both.
     """
     image = np.asarray(image)
     if image.ndim != 2 or image.dtype not in _ALLOWED_DTYPES:

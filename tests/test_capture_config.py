@@ -73,3 +73,14 @@ end_utc = "2012-10-22T22:24:00"
     p.write_text(EXAMPLE + '[[schedule]]\nregion = "X"\nstart_utc = "a"\nend_utc = "b"\n')
     with pytest.raises(ConfigError, match="not in 'regions'"):
         read_station_config(p)
+
+
+def test_frames_are_uncompressed_unless_the_disk_table_asks(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(EXAMPLE)
+    assert read_station_config(p).compress_frames is False
+    p.write_text(EXAMPLE + "compress_frames = true\n")
+    assert read_station_config(p).compress_frames is True
+    p.write_text(EXAMPLE + 'compress_frames = "yes"\n')
+    with pytest.raises(ConfigError, match=r"\[disk\]: compress_frames must be true or false"):
+        read_station_config(p)

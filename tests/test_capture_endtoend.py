@@ -33,7 +33,7 @@ def true_ranges(r, night: Archive, station: str) -> dict[str, float]:
     out = {}
     for ref in night.find("raw_frame", night="n1", station=station):
         with fits.open(ref.path) as hdul:
-            e = cam[hdul[1].header["ORIGFILE"]]
+            e = cam[hdul[-1].header["ORIGFILE"]]
         t = Time((e["open_utc"] + e["close_utc"]) / 2, format="unix", scale="utc")
         pos = propagate_itrs(tle, t).position_km[0, 0]
         out[ref["frame"]] = float(np.linalg.norm(pos - site.itrs_km))

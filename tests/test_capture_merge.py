@@ -80,7 +80,7 @@ def test_a_differing_file_is_a_conflict_and_never_overwritten(laptops, tmp_path)
     from astropy.io import fits
 
     with fits.open(other) as hdul:
-        hdul[1].header["FRAMEID"] = frame["frame"]
+        hdul[-1].header["FRAMEID"] = frame["frame"]
         hdul.writeto(frame.path, overwrite=True)
     rep = merge_night(src, dest, "n1")
     assert not rep.ok

@@ -75,7 +75,7 @@ def photon_errors(arch, night, r):
         from astropy.io import fits
 
         with fits.open(ref.path) as hdul:
-            orig = hdul[1].header["ORIGFILE"]
+            orig = hdul[-1].header["ORIGFILE"]
         _, h = read_raw_frame(ref.path)
         errs.append(h.date_obs.unix - truth[orig])
     return np.array(errs)
@@ -155,7 +155,7 @@ def test_a_frame_that_never_arrives_is_missed_and_the_next_keeps_its_own_file(tm
     for ref in arch.find("raw_frame", night=night, station="feleacu"):
         with fits.open(ref.path) as hdul:
             n = int(ref["frame"][-5:])
-            assert hdul[1].header["ORIGFILE"] == f"IMG_{n:04d}.JPG"  # frame n is exposure n
+            assert hdul[-1].header["ORIGFILE"] == f"IMG_{n:04d}.JPG"  # frame n is exposure n
 
 
 def test_an_unplugged_gps_and_trigger_are_reopened_with_backoff(tmp_path):

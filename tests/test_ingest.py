@@ -79,7 +79,7 @@ def test_regions_come_from_pointing_guesses_without_region_keywords(small_night,
     folder.mkdir()
     for ref in src.find("raw_frame", night=night):
         with fits.open(ref.path) as hdul:
-            hdu = hdul[1]
+            hdu = hdul[-1]
             header = hdu.header.copy()
             del header["REGION"]
             fits.PrimaryHDU(hdu.data, header=fits.Header(

@@ -42,6 +42,18 @@ def test_find_lists_instances_with_their_data_ids(tmp_path):
     assert [r["frame"] for r in arch.find("raw_frame", night="n1", station="b")] == ["2"]
 
 
+def test_find_with_every_dimension_given_names_the_one_instance_or_none(tmp_path):
+    arch = Archive(tmp_path)
+    p = arch.path("raw_frame", night="n1", station="a", frame="1")
+    p.parent.mkdir(parents=True)
+    p.write_bytes(b"")
+    (p.parent / "2.fits").mkdir()  # a folder is no instance
+    assert arch.find("raw_frame", night="n1", station="a", frame="1") == \
+        arch.find("raw_frame", night="n1", station="a")[:1]
+    assert arch.find("raw_frame", night="n1", station="a", frame="2") == []
+    assert arch.find("raw_frame", night="n1", station="b", frame="1") == []
+
+
 def test_nights_lists_folders_with_a_manifest(archive):
     (archive.root / "not-a-night").mkdir()
     assert archive.nights() == ["2012-10-22"]

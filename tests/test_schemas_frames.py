@@ -23,8 +23,17 @@ def test_frame_round_trips_losslessly(tmp_path, frame_header, dtype, compress):
     assert header == frame_header
 
 
-def test_writer_compresses_with_rice_by_default(tmp_path, frame_header, small_image):
+def test_writer_puts_the_image_in_the_primary_hdu_by_default(tmp_path, frame_header,
+                                                             small_image):
     path = write_raw_frame(tmp_path / "f.fits", small_image, frame_header)
+    with fits.open(path) as hdul:
+        assert len(hdul) == 1
+        assert np.array_equal(hdul[0].data, small_image)
+        assert hdul[0].header["FRAMEID"] == frame_header.frame_id
+
+
+def test_writer_compresses_with_rice_on_request(tmp_path, frame_header, small_image):
+    path = write_raw_frame(tmp_path / "f.fits", small_image, frame_header, compress=True)
     with fits.open(path) as hdul:
         assert isinstance(hdul[1], fits.CompImageHDU)
         assert hdul[1].compression_type == "RICE_1"
@@ -99,7 +108,7 @@ def test_not_fits_is_refused(tmp_path):
 
 
 def test_header_reader_reads_compressed_frames(tmp_path, frame_header, small_image):
-    path = write_raw_frame(tmp_path / "f.fits", small_image, frame_header)
+    path = write_raw_frame(tmp_path / "f.fits", small_image, frame_header, compress=True)
     assert read_raw_header(path) == frame_header
 
 
@@ -112,3 +121,15 @@ def test_region_keyword_is_optional(tmp_path, frame_header, small_image):
     header = dataclasses.replace(frame_header, region=None)
     _, back = read_raw_frame(write_raw_frame(tmp_path / "f.fits", small_image, header))
     assert back.region is None
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_a_truncated_frame_is_refused_even_by_the_header_reader(tmp_path, frame_header,
+                                                                 small_image, compress):
+    path = write_raw_frame(tmp_path / "f.fits", small_image, frame_header, compress=compress)
+    whole = path.read_bytes()
+    path.write_bytes(whole[:len(whole) - 2881])
+    with pytest.raises(FrameError, match=r"f\.fits.*truncated.*the file has \d+ bytes"):
+        read_raw_header(path)
+    with pytest.raises(FrameError, match=r"f\.fits"):
+        read_raw_frame(path)

@@ -203,3 +203,20 @@ def test_tuple_parameters_are_current_after_a_round_trip_through_the_record(arch
 
     run_stage(TupleStage(), archive, NIGHT)
     assert run_stage(TupleStage(), archive, NIGHT).status == "skipped"
+
+
+def test_a_frame_header_is_read_again_after_the_frame_is_rewritten(tmp_path, frame_header,
+                                                                  small_image):
+    from pipelines.runner import ArchiveIO
+    from schemas import Archive, write_raw_frame
+    from stages.pair import PairStage
+
+    arch = Archive(tmp_path)
+    path = arch.path("raw_frame", night=NIGHT, station="feleacu", frame="f0001")
+    path.parent.mkdir(parents=True)
+    write_raw_frame(path, small_image, frame_header)
+    io = ArchiveIO(PairStage(), arch, NIGHT)
+    (ref,) = io.refs("frames")
+    assert io.read_header(ref).ra_deg == frame_header.ra_deg
+    write_raw_frame(path, small_image, dataclasses.replace(frame_header, ra_deg=17.5))
+    assert io.read_header(ref).ra_deg == 17.5

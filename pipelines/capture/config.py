@@ -29,6 +29,7 @@ Example::
 
     [disk]
     min_free_mb = 500.0
+    compress_frames = false        # true: Rice, half the disk, frames read ~30x slower
 
     [[regions]]                    # optional: replace the manifest's regions and schedule
     id = "SAO54449"
@@ -97,6 +98,7 @@ class StationConfig:
     late_s: float = 1.0  # a slot whose trigger time passed more than this ago is skipped
     poll_s: float = 0.05  # how often the GPS is read while waiting
     mount_probe_s: float = 30.0  # how often a silent mount is asked again
+    compress_frames: bool = False  # Rice-compress the raw frames (half the disk, slow reads)
     backoff_s: tuple[float, float] = (1.0, 30.0)  # device reopen backoff, min and max
     regions: tuple = ()
     schedule: tuple = ()
@@ -188,7 +190,12 @@ def parse_station_config(data: dict, path: object = "<station.toml>",
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
                 raise ConfigError(path, f"[{where}]: {key} must be a number >= 0, got {v!r}")
             extra[key] = float(v)
-    known = {"disk": {"min_free_mb", "frame_mb"},
+    if "compress_frames" in disk_t:
+        v = disk_t["compress_frames"]
+        if not isinstance(v, bool):
+            raise ConfigError(path, f"[disk]: compress_frames must be true or false, got {v!r}")
+        extra["compress_frames"] = v
+    known = {"disk": {"min_free_mb", "frame_mb", "compress_frames"},
              "capture": {"fix_wait_s", "late_s", "poll_s", "mount_probe_s"}}
     for where, table in (("disk", disk_t), ("capture", cap_t)):
         bad = sorted(set(table) - known[where])

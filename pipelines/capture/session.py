@@ -566,7 +566,8 @@ class CaptureSession:
         extra["ORIGSHA"] = originals[primary.name]  # sha256 of ORIGFILE
         path = self.archive.path("raw_frame", night=self.night, station=self.station_id,
                                  frame=fid)
-        write_raw_frame(path, image, header, extra=extra)
+        write_raw_frame(path, image, header, extra=extra,
+                        compress=self.config.compress_frames)
         self.summary.captured += 1
         self.summary.frames.append(fid)
         flag = "" if st.fix else "; GPS FIX LOST: time held over"

@@ -3,8 +3,9 @@
 The camera software (gphoto2 ``--capture-tethered``, EOS Utility, ...) writes each frame into a
 folder. After a trigger the capture waits for a *new* file there that is complete (a JPEG ends
 with its EOI marker, a FITS file is whole 2880-byte blocks that astropy can read) and whose size
-has stopped changing, converts it to a grayscale FITS by :func:`schemas.write_raw_frame` (atomic,
-Rice-compressed), and keeps the camera's original file beside it in ``original/``.
+has stopped changing, converts it to a grayscale FITS by :func:`schemas.write_raw_frame`
+(atomic; uncompressed unless ``[disk] compress_frames``), and keeps the camera's original file
+beside it in ``original/``.
 
 Formats: JPEG (OpenCV; colour is converted to luminance), FITS (astropy; a colour cube is
 averaged over its planes). Canon CR2 needs a RAW decoder (LibRaw); none is a dependency, so a
