@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from astropy import units
 from astropy.time import Time
 from astropy.wcs import WCS
 
@@ -18,7 +19,7 @@ from pipelines.simulate.render import add_gaussian
 from stages.starmatch.asterism import match_asterisms
 from stages.starmatch.calibrate import split_runs
 from stages.starmatch.project import nominal_camera, predict_pixels, tangent_plane_pixels
-from stages.starmatch.refine import refine_paper, refine_stars
+from stages.starmatch.refine import psf_fit, refine_paper, refine_stars
 from stages.starmatch.rotation import (
     gauss_newton_eq14,
     nearest_rotation,
@@ -81,6 +82,34 @@ def test_solve_rotation_rejects_an_outlier_and_fits_the_rest():
     assert np.max(np.hypot(*(reproject(fit.R, u, fit.focal_px, cam.xc, cam.yc) - xy).T)) < 0.1
 
 
+def test_weighting_by_centroid_uncertainty_brings_r_closer_to_the_truth():
+    cam = _camera()
+    rng = np.random.default_rng(11)
+    sigma = np.r_[np.full(10, 0.01), np.full(30, 0.08)]  # bright stars and faint ones
+    err = {False: [], True: []}
+    for _ in range(40):
+        u, xy = _stars_in(cam, 40, rng)
+        noisy = xy + rng.normal(0, 1, xy.shape) * sigma[:, None]
+        for weighted in (False, True):
+            fit = solve_rotation(u, noisy, cam.focal_px, cam.xc, cam.yc,
+                                 sigma_px=sigma if weighted else None)
+            err[weighted].append(rotation_angle_between(fit.R, cam.R))
+    assert np.median(err[True]) < 0.5 * np.median(err[False])
+
+
+def test_a_star_many_of_its_own_sigmas_off_is_rejected_under_the_floor():
+    cam = _camera()
+    rng = np.random.default_rng(12)
+    u, xy = _stars_in(cam, 30, rng)
+    sigma = np.full(30, 0.03)
+    noisy = xy + rng.normal(0, 0.03, xy.shape)
+    noisy[5] += (0.3, -0.25)  # blended with an uncatalogued neighbour: 0.4 px, 13 sigma
+    plain = solve_rotation(u, noisy, cam.focal_px, cam.xc, cam.yc)
+    weighted = solve_rotation(u, noisy, cam.focal_px, cam.xc, cam.yc, sigma_px=sigma)
+    assert plain.used[5]  # within reject_floor_px (0.6 px)
+    assert not weighted.used[5] and weighted.n_used == 29
+
+
 def test_solve_rotation_refines_the_focal_length_when_asked():
     cam = _camera()
     u, xy = _stars_in(cam, 20, np.random.default_rng(3))
@@ -135,6 +164,63 @@ def test_a_hot_pixel_or_empty_sky_is_not_taken_for_a_star():
     img[20, 20] = 200
     meas = refine_stars(img, np.array([[20.0, 21.0], [40.0, 40.0]]))
     assert list(meas.flag) == ["not star-like", "no star"]
+
+
+def _faint_field(seed, n=40, flux=1500.0, size=200):
+    rng = np.random.default_rng(seed)
+    true = np.stack([rng.uniform(20, size - 20, n), rng.uniform(20, size - 20, n)], axis=1)
+    far = np.min(np.hypot(*(true[:, None] - true[None]).transpose(2, 0, 1)) + np.eye(n) * 99,
+                 axis=1) > 14
+    true = true[far]
+    return true, _render(size, size, true, np.full(len(true), flux), rng), rng
+
+
+def test_psf_fit_centroids_faint_stars_better_than_the_window_and_knows_its_error():
+    err_w, err_p, pulls = [], [], []
+    for seed in range(4):
+        true, img, rng = _faint_field(20 + seed)
+        start = true + rng.uniform(-1.5, 1.5, true.shape)
+        window = refine_stars(img, start, centroid="window")
+        psf = refine_stars(img, start, centroid="psf")
+        assert np.all(psf.ok) and np.all(np.isnan(window.sigma))
+        err_w.append(window.xy - true)
+        err_p.append(psf.xy - true)
+        pulls.append((psf.xy - true) / psf.sigma[:, None])
+    rms = [float(np.sqrt(np.mean(np.concatenate(e) ** 2))) for e in (err_w, err_p)]
+    assert rms[1] < 0.85 * rms[0]
+    assert 0.7 < np.sqrt(np.mean(np.concatenate(pulls) ** 2)) < 1.4  # sigma is the scatter
+
+
+def test_psf_fit_leaves_saturated_pixels_out():
+    rng = np.random.default_rng(21)
+    true = np.array([[30.3, 29.6]])
+    img = _render(60, 60, true, [20000.0], rng)  # the core clips at 255
+    assert (img == 255).sum() >= 5
+    p, sigma, _ = psf_fit(img, true + 0.4, np.array([5.0]), noise=2.4)
+    assert np.hypot(*(p[0, :2] - true[0])) < 0.05
+    assert p[0, 2] == pytest.approx(20000.0, rel=0.1)  # the flux, from the wings
+
+
+def test_a_saturated_plateau_across_the_refinement_window_is_not_an_edge():
+    img = np.full((40, 40), 5.0)
+    img[12:29, 19:22] = 255.0  # a bleed trail taller than the 7 x 7 window
+    xy, peak, edge = refine_paper(img, np.array([[20.0, 20.0]]))
+    assert not edge[0] and xy[0] == pytest.approx([20.0, 20.0])
+    _, _, edge = refine_paper(img, np.array([[20.0, 31.0]]))  # only its end, on the border
+    assert edge[0]
+
+
+def test_a_star_the_gaussian_does_not_describe_keeps_its_windowed_centroid():
+    rng = np.random.default_rng(22)
+    img = np.clip(rng.poisson(5.0, (60, 60)) + 0.0, 0, 255)
+    ys, xs = np.mgrid[0:60, 0:60]
+    ring = np.exp(-0.5 * ((np.hypot(xs - 30.2, ys - 29.7) - 3.0) / 0.7) ** 2)  # a doughnut
+    img = np.clip(img + 200 * ring, 0, 255).astype(np.uint8)
+    start = np.array([[30.0, 30.0]])
+    window = refine_stars(img, start, centroid="window")
+    psf = refine_stars(img, start, centroid="psf")
+    assert psf.xy[0] == pytest.approx(window.xy[0])
+    assert psf.sigma[0] > 0.0
 
 
 # --- search ---------------------------------------------------------------------------------
@@ -213,6 +299,34 @@ def test_wcs_has_one_based_crpix_and_maps_rays_to_their_pixels(paper_feleacu):
     assert isinstance(w, WCS)
     px, py = w.world_to_pixel_values(ra, dec)  # astropy's pixel API is 0-based
     assert np.max(np.hypot(px - x, py - y)) < 0.05
+
+
+def test_a_runs_cached_icrs_transform_gives_the_rigorous_wcs(frame_header):
+    import dataclasses
+
+    from stages.starmatch.calibrate import ReferenceStars, SkyCache
+
+    rng = np.random.default_rng(13)
+    n = 60  # reference stars over the region, as the catalog stage gives them
+    stars = ReferenceStars(np.arange(n), frame_header.ra_deg + rng.uniform(-1.2, 1.2, n),
+                           frame_header.dec_deg + rng.uniform(-1.0, 1.0, n),
+                           np.full(n, 11.0, np.float32))
+    cache = SkyCache()
+    cache.get(frame_header, stars, 2352, 1568)
+    later = dataclasses.replace(frame_header, date_obs=frame_header.date_obs + 40 * units.s)
+    cam = _camera()
+    cam = Camera(rotation_look_at(star_unit_vectors_itrs(frame_header.ra_deg + 0.3,
+                                                         frame_header.dec_deg - 0.2,
+                                                         later.t_mid, location=later.location),
+                                  [0, 0, 1.0], 0.7), cam.focal_px, 2352, 1568)
+    rigorous = fit_tan_wcs(cam, later.t_mid, later.location)
+    cached = fit_tan_wcs(cam, later.t_mid, later.location,
+                         to_icrs=lambda d: cache.icrs_deg(d, later.t_mid))
+    x = np.array([0.0, 1175.5, 2351.0, 300.0])
+    y = np.array([0.0, 783.5, 1567.0, 1400.0])
+    ra, dec = wcs_from_row(rigorous).pixel_to_world_values(x, y)
+    px, py = wcs_from_row(cached).world_to_pixel_values(ra, dec)
+    assert np.max(np.hypot(px - x, py - y)) < 0.005  # px: 0.013 arcsec
 
 
 # --- runs -----------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 from astropy.time import Time
 
-from geometry import Camera, RigidTransform, rotation_to_quaternion
+from geometry import Camera, RigidTransform, radec_to_unit, rotation_to_quaternion, unit_to_radec
 from geometry.camera import earth_rotation, star_tracking_rotation
 
 from .asterism import extract_sources, match_asterisms
@@ -84,7 +84,8 @@ class MatchSettings:
     max_peaks: int = 6
     refine_half_px: int = 3
     refine_frac: float = 0.05
-    centroid: str = "window"
+    centroid: str = "psf"
+    weighted: bool = True
     min_snr: float = 5.0
     min_stars: int = 6
     min_fraction: float = 0.5
@@ -179,7 +180,7 @@ def _mean_contrast(pyr: Pyramid, xy: np.ndarray, k: int) -> float:
 
 
 def _verify(image, pyr, k_score, u, xy_placed, mirrored, f, xc, yc, noise,
-            s: MatchSettings) -> _Verified:
+            s: MatchSettings, saturation: float | None = None) -> _Verified:
     """Refine at a placement, solve R, re-predict, refine again, solve; accept or not."""
     H, W = image.shape
     margin = s.refine_half_px + 1
@@ -190,21 +191,26 @@ def _verify(image, pyr, k_score, u, xy_placed, mirrored, f, xc, yc, noise,
         return _Verified(False, f"{n_pred} reference stars in view (need {s.min_stars})",
                          n_pred=n_pred)
     kw = dict(half=s.refine_half_px, frac=s.refine_frac, noise=noise, min_snr=s.min_snr,
-              centroid=s.centroid)
+              saturation=saturation)
     xy_try = xy_placed
     R, fit, meas = None, None, None
     for it in range(3):
         crowded = _crowded(xy_try[idx], s.crowded_px)
-        meas = refine_stars(image, xy_try[idx], **kw)
+        # at the placement, the windowed centroid is enough to re-predict the stars; the PSF
+        # fit (and its sigmas) is for the measurements at the fitted positions
+        centroid = "window" if it == 0 and s.centroid == "psf" else s.centroid
+        meas = refine_stars(image, xy_try[idx], centroid=centroid, **kw)
         meas.flag[crowded & (meas.flag == OK)] = CROWDED
         good = meas.ok
+        weighted = s.weighted and bool(np.isfinite(meas.sigma[good]).any())
         if good.sum() < max(3, s.min_stars // 2):
             return _Verified(False, f"{int(good.sum())} of {n_pred} stars found where the best "
                                     f"placement puts them", n_pred=n_pred,
                              n_matched=int(good.sum()))
         fit = solve_rotation(u[idx][good], meas.xy[good], f, xc, yc, mirrored=mirrored,
                              fit_focal=s.fit_focal, reject_floor_px=s.reject_floor_px,
-                             solver=s.solver)
+                             solver=s.solver,
+                             sigma_px=meas.sigma[good] if weighted else None)
         R, f = fit.R, fit.focal_px
         xy_new = reproject(R, u, f, xc, yc)
         idx_new = np.flatnonzero(_in_view(xy_new, W, H, margin))
@@ -289,7 +295,40 @@ class SkyCache:
         self.nominal = nominal_camera(header.ra_deg, header.dec_deg, t, loc,
                                       float(header.focal_px), width, height)
         self.key, self.t = key, t
+        self.stars = stars
+        self._to_icrs = None
         return self.u, self.nominal
+
+    def icrs_deg(self, u_itrs: np.ndarray, t: Time) -> tuple[np.ndarray, np.ndarray] | None:
+        """ICRS (ra, dec) deg of apparent ITRS directions ``u_itrs`` at ``t`` near the
+        region, without astropy: turned back with the Earth to the last rigorous computation,
+        then through the 3 x 3 map fitted there from the reference stars' apparent directions
+        to their catalog places (it holds the rotation and the aberration to first order; over
+        a few degrees the rest is under 0.01 arcsec). None before :meth:`get`, or with fewer
+        than 6 stars (then the caller uses astropy)."""
+        if self.key is None or len(self.u) < 6:
+            return None
+        if self._to_icrs is None:
+            icrs = radec_to_unit(np.radians(self.stars.ra_deg), np.radians(self.stars.dec_deg))
+            self._to_icrs = np.linalg.lstsq(self.u, icrs, rcond=None)[0]  # icrs ~ u0 @ M
+        dt = float((t - self.t).to_value("s"))
+        u0 = np.asarray(u_itrs, float) @ earth_rotation(dt).T  # rows: rz(w dt) u(t)
+        v = u0 @ self._to_icrs
+        ra, dec = unit_to_radec(v / np.linalg.norm(v, axis=-1, keepdims=True))
+        return np.mod(np.degrees(ra), 360.0), np.degrees(dec)
+
+
+class _Header:
+    """A frame header whose derived ``t_mid`` and ``location`` (astropy objects, costly to
+    make) are computed once per frame."""
+
+    def __init__(self, header):
+        self._header = getattr(header, "_header", header)
+        self.t_mid = self._header.t_mid
+        self.location = self._header.location
+
+    def __getattr__(self, name):
+        return getattr(self._header, name)
 
 
 def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
@@ -300,6 +339,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
     and rotation calibration. Never raises for a frame that does not match."""
     t0 = _time.perf_counter()
     timings = {}
+    header = _Header(header)
     image = np.asarray(image)
     H, W = image.shape
     xc, yc = (W - 1) / 2.0, (H - 1) / 2.0
@@ -311,7 +351,8 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                              f"{s.min_stars})")
     t_mid = header.t_mid
     loc = header.location
-    u, nominal = (cache or SkyCache()).get(header, stars, W, H)
+    sky = cache or SkyCache()
+    u, nominal = sky.get(header, stars, W, H)
     bg, noise = image_noise(image)
     chain = _factor_chain(W, H)
     pyr = Pyramid(image, chain)
@@ -324,7 +365,8 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         for hyp in hyps:
             xy_placed = np.full((len(stars), 2), np.nan)
             xy_placed[:] = hyp.apply(pts, centre)
-            v = _verify(image, pyr, chain[-1], u, xy_placed, mirrored_of(hyp), f0, xc, yc, noise, s)
+            v = _verify(image, pyr, chain[-1], u, xy_placed, mirrored_of(hyp), f0, xc, yc, noise, s,
+                        saturation)
             if v.ok:
                 return hyp, v
             if best_fail is None or v.n_used > best_fail.n_used:
@@ -390,7 +432,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         res.timings = timings
         return res
     hyp, v = found
-    row = _row(header, v, mode, npts, centre, W, H, t_mid, loc)
+    row = _row(header, v, mode, npts, centre, W, H, t_mid, loc, sky)
     matches = pd.DataFrame({
         "frame_id": header.frame_id, "station": header.station,
         "star_id": stars.star_id[v.idx], "mag": stars.mag[v.idx],
@@ -405,7 +447,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
     return res
 
 
-def _row(header, v: _Verified, mode, npts, centre, W, H, t_mid, loc) -> dict:
+def _row(header, v: _Verified, mode, npts, centre, W, H, t_mid, loc, sky: SkyCache) -> dict:
     row = _empty_row(header, "ok", None, mode)
     R = v.R
     mirrored = bool(np.linalg.det(R) < 0)
@@ -420,7 +462,8 @@ def _row(header, v: _Verified, mode, npts, centre, W, H, t_mid, loc) -> dict:
                 "stars_matched": v.n_matched, "stars_used": v.n_used, "rms_px": v.rms,
                 **{c: float(R.ravel()[i]) for i, c in enumerate(_R_COLS)},
                 "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "focal_px": v.focal_px,
-                "xc_px": cam.xc, "yc_px": cam.yc, **fit_tan_wcs(cam, t_mid, loc)})
+                "xc_px": cam.xc, "yc_px": cam.yc, **fit_tan_wcs(cam, t_mid, loc,
+                                                  to_icrs=lambda d: sky.icrs_deg(d, t_mid))})
     return row
 
 

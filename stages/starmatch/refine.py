@@ -4,9 +4,16 @@ centroid after it.
 The paper's step: in a 7 x 7 neighbourhood of the position the search put the star at, find
 the local maximum, and average the positions of the pixels within 5 % of it. That locks onto
 the star but quantises an unsaturated star to its brightest pixel (~0.3 px rms per axis).
-Since the rotation solve wants better, a windowed centroid follows (as SExtractor's XWIN: a
-Gaussian-weighted first moment of the sky-subtracted light, iterated to its fixed point, which
-is the exact centre of any symmetric profile, saturated plateaus and spikes included).
+Since the rotation solve wants better, a sub-pixel centroid follows, one of:
+
+* ``window``: as SExtractor's XWIN, a Gaussian-weighted first moment of the sky-subtracted
+  light, iterated to its fixed point (the centre of any symmetric profile);
+* ``psf`` (the default): a least-squares fit of a pixel-integrated circular Gaussian on a flat
+  sky, each pixel weighted by its inverse variance (read noise plus photon noise of the
+  model), saturated pixels left out; started from the windowed centroid. Faint stars centroid
+  about 1.4 times better than with the window (it is close to the Cramer-Rao bound), saturated
+  ones are measured on their unsaturated wings, and the fit's covariance gives each star its
+  uncertainty ``sigma`` (px per axis), with which the rotation solve weighs the stars.
 """
 
 from __future__ import annotations
@@ -14,9 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import ndtr
 
-__all__ = ["StarMeasure", "refine_paper", "refine_stars", "windowed_centroid",
-           "image_noise"]
+__all__ = ["StarMeasure", "refine_paper", "refine_stars", "windowed_centroid", "psf_fit",
+           "image_noise", "saturation_level"]
 
 # flags, in the star_matches table
 OK, OFF_IMAGE, FAINT, EDGE, SPURIOUS = "ok", "off image", "no star", "edge", "not star-like"
@@ -24,25 +32,59 @@ OK, OFF_IMAGE, FAINT, EDGE, SPURIOUS = "ok", "off image", "no star", "edge", "no
 
 @dataclass
 class StarMeasure:
-    """Measured stars: refined positions (N, 2), peak and background (DNU), flags."""
+    """Measured stars: refined positions (N, 2), peak and background (DNU), flags, and the
+    position uncertainty (N,) in px per axis (NaN when the centroid gives none)."""
 
     xy: np.ndarray
     peak: np.ndarray
     background: np.ndarray
     flag: np.ndarray  # object array of str
+    sigma: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.sigma is None:
+            self.sigma = np.full(len(self.xy), np.nan)
 
     @property
     def ok(self) -> np.ndarray:
         return self.flag == OK
 
 
+def _median_of_counts(counts: np.ndarray) -> float:
+    """The median (as ``np.median``: the mean of the two middle values for an even count) of
+    non-negative integers given by their histogram."""
+    n = int(counts.sum())
+    cum = np.cumsum(counts)
+    lo = int(np.searchsorted(cum, (n - 1) // 2 + 1))  # value of order statistic (n-1)//2
+    hi = int(np.searchsorted(cum, n // 2 + 1))  # and of n//2
+    return 0.5 * (lo + hi)
+
+
 def image_noise(image: np.ndarray) -> tuple[float, float]:
-    """Robust sky level and noise (median, 1.4826 MAD) of a subsample of the image."""
-    sub = np.asarray(image[:: max(1, image.shape[0] // 300), :: max(1, image.shape[1] // 300)],
-                     np.float64)
+    """Robust sky level and noise (median, 1.4826 MAD) of a subsample of the image.
+
+    For 8- and 16-bit frames the medians come from histograms (the same numbers as sorting,
+    in a fraction of the time); for others, from ``np.median``.
+    """
+    sub = image[:: max(1, image.shape[0] // 300), :: max(1, image.shape[1] // 300)]
+    if sub.dtype in (np.uint8, np.uint16) and sub.size:
+        med = _median_of_counts(np.bincount(sub.ravel()))
+        # |x - med| doubled is an integer (med is an integer or a half-integer)
+        dev2 = np.abs(2 * sub.astype(np.int32) - int(round(2 * med)))
+        mad = 0.5 * _median_of_counts(np.bincount(dev2.ravel())) * 1.4826
+        return med, max(mad, 0.5)
+    sub = np.asarray(sub, np.float64)
     med = float(np.median(sub))
     mad = float(np.median(np.abs(sub - med))) * 1.4826
     return med, max(mad, 0.5)
+
+
+def saturation_level(image: np.ndarray) -> float:
+    """The value a saturated pixel reads: the integer type's maximum, else the image maximum."""
+    image = np.asarray(image)
+    if np.issubdtype(image.dtype, np.integer):
+        return float(np.iinfo(image.dtype).max)
+    return float(np.max(image))
 
 
 def _patches(image: np.ndarray, cx: np.ndarray, cy: np.ndarray, half: int):
@@ -71,9 +113,10 @@ def refine_paper(image: np.ndarray, xy: np.ndarray, half: int = 3,
     n = sel.sum(axis=(1, 2))
     mx = (sel * off[None, None, :]).sum(axis=(1, 2)) / n
     my = (sel * off[None, :, None]).sum(axis=(1, 2)) / n
-    arg = np.argmax(p.reshape(len(p), -1), axis=1)
-    aj, ai = np.divmod(arg, 2 * half + 1)
-    edge = (aj == 0) | (aj == 2 * half) | (ai == 0) | (ai == 2 * half)
+    # the maximum on the window's border: the star lies further out. Taken on the mean of the
+    # pixels near the maximum, so that a saturated plateau (or bleed trail) crossing the
+    # window is judged by its middle, not by the first of its equal pixels
+    edge = (np.abs(mx) > half - 0.5) | (np.abs(my) > half - 0.5)
     return np.stack([cx + mx, cy + my], axis=-1), peak, edge
 
 
@@ -104,16 +147,124 @@ def windowed_centroid(image: np.ndarray, xy0: np.ndarray, background: np.ndarray
     return xy
 
 
+MAX_CHI2 = 4.0
+_INV_SQRT2PI = 1.0 / np.sqrt(2.0 * np.pi)
+
+
+def _gauss_model(xs, ys, p, deriv: bool):
+    """Pixel-integrated circular Gaussians on a flat sky, for N stars at once.
+
+    ``p`` (N, 5) = (x, y, flux, sigma, sky); ``xs``, ``ys`` (N, P) absolute pixel columns and
+    rows of each star's window. Returns the model (N, P, P) [row, column] and, with
+    ``deriv``, its Jacobian (N, P, P, 5).
+    """
+    x, y, A, s, b = (p[:, k, None] for k in range(5))
+    up, um = (xs + 0.5 - x) / s, (xs - 0.5 - x) / s
+    vp, vm = (ys + 0.5 - y) / s, (ys - 0.5 - y) / s
+    ex, ey = ndtr(up) - ndtr(um), ndtr(vp) - ndtr(vm)
+    prof = ey[:, :, None] * ex[:, None, :]
+    M = b[:, :, None] + A[:, :, None] * prof
+    if not deriv:
+        return M, None
+    pu, pm = np.exp(-0.5 * up * up), np.exp(-0.5 * um * um)
+    qu, qm = np.exp(-0.5 * vp * vp), np.exp(-0.5 * vm * vm)
+    c = _INV_SQRT2PI / s
+    dex_dx, dey_dy = -c * (pu - pm), -c * (qu - qm)
+    dex_ds, dey_ds = -c * (up * pu - um * pm), -c * (vp * qu - vm * qm)
+    Aa = A[:, :, None]
+    J = np.stack([Aa * ey[:, :, None] * dex_dx[:, None, :],
+                  Aa * dey_dy[:, :, None] * ex[:, None, :],
+                  prof,
+                  Aa * (dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :]),
+                  np.ones_like(M)], axis=-1)
+    return M, J
+
+
+def psf_fit(image: np.ndarray, xy0: np.ndarray, background: np.ndarray, *, noise: float,
+            saturation: float | None = None, sigma0_px: float = 1.3, half: int = 5,
+            gain: float = 1.0, iterations: int = 12):
+    """Fit a pixel-integrated circular Gaussian plus a flat sky to each star (N at once).
+
+    Levenberg-Marquardt on the ``(2 half + 1)^2`` window around each ``xy0`` (N, 2),
+    minimising ``sum w (I - model)^2`` with ``w = 1 / (noise^2 + gain (model - sky))`` (read
+    and photon noise; ``gain`` in DNU per photo-electron); pixels at or above 98 % of
+    ``saturation`` are left out. Returns ``(params (N, 5) = x, y, flux, sigma_psf, sky,
+    sigma_xy (N,), reduced chi^2 (N,))``; ``sigma_xy`` is the fit's position uncertainty per
+    axis, scaled up by the reduced chi^2 when the model fits worse than the noise.
+    """
+    img = np.asarray(image)
+    H, W = img.shape
+    xy0 = np.asarray(xy0, float).reshape(-1, 2)
+    N = len(xy0)
+    if N == 0:
+        return np.zeros((0, 5)), np.zeros(0), np.zeros(0)
+    sat = saturation_level(img) if saturation is None else float(saturation)
+    off = np.arange(-half, half + 1)
+    cx = np.clip(np.rint(xy0[:, 0]).astype(np.int64), half, W - 1 - half)
+    cy = np.clip(np.rint(xy0[:, 1]).astype(np.int64), half, H - 1 - half)
+    xs, ys = cx[:, None] + off, cy[:, None] + off
+    data = img[ys[:, :, None], xs[:, None, :]].astype(np.float64)
+    limit = 0.98 * sat
+    mask = (data < limit).astype(np.float64)
+    b0 = np.asarray(background, float).reshape(-1)
+    flux0 = np.maximum(((data - b0[:, None, None]) * mask).clip(0).sum(axis=(1, 2)), 1.0)
+    p = np.stack([xy0[:, 0], xy0[:, 1], flux0, np.full(N, float(sigma0_px)), b0], axis=1)
+    eye = np.eye(5)
+    data = data.reshape(N, -1)
+    mask = mask.reshape(N, -1)
+    var0 = noise ** 2
+
+    def state(i, p):
+        """Model, Jacobian (n, P, 5), weights and chi^2 of stars ``i`` at parameters ``p``."""
+        M, J = _gauss_model(xs[i], ys[i], p, True)
+        M = M.reshape(len(i), -1)
+        w = mask[i] / (var0 + gain * np.maximum(M - p[:, 4, None], 0.0))
+        return M, J.reshape(len(i), -1, 5), w, ((data[i] - M) ** 2 * w).sum(axis=1)
+
+    M, J, w, chi = state(np.arange(N), p)
+    lam = np.full(N, 1e-3)
+    active = np.arange(N)  # stars whose fit has not converged yet
+    for _ in range(iterations):
+        if len(active) == 0:
+            break
+        a = active
+        JW = J[a] * w[a][:, :, None]
+        Hm = np.matmul(JW.transpose(0, 2, 1), J[a])
+        g = np.matmul(JW.transpose(0, 2, 1), (data[a] - M[a])[:, :, None])[..., 0]
+        Hd = Hm + lam[a, None, None] * (np.einsum("nii->ni", Hm)[:, :, None] * eye + 1e-9 * eye)
+        dp = np.linalg.solve(Hd, g[..., None])[..., 0]
+        pn = p[a] + dp
+        pn[:, 2] = np.maximum(pn[:, 2], 1e-3)
+        pn[:, 3] = np.clip(pn[:, 3], 0.4, 6.0)
+        Mn, Jn, wn, chin = state(a, pn)
+        better = chin <= chi[a]
+        b = a[better]
+        p[b], M[b], J[b], w[b], chi[b] = pn[better], Mn[better], Jn[better], wn[better], \
+            chin[better]
+        lam[a] = np.where(better, lam[a] * 0.3, lam[a] * 10.0)
+        done = (better & (np.max(np.abs(dp[:, :2]), axis=1) < 1e-4)) | (lam[a] > 1e6)
+        active = a[~done]
+    JW = J * w[:, :, None]
+    cov = np.linalg.inv(np.matmul(JW.transpose(0, 2, 1), J) + 1e-12 * eye)
+    dof = np.maximum(mask.sum(axis=1) - 5, 1)
+    red = chi / dof
+    sig = np.sqrt(np.maximum(0.5 * (cov[:, 0, 0] + cov[:, 1, 1]), 0.0) * np.maximum(red, 1.0))
+    return p, sig, red
+
+
 def refine_stars(image: np.ndarray, xy_pred: np.ndarray, *, half: int = 3, frac: float = 0.05,
                  noise: float | None = None, min_snr: float = 5.0, min_pixels: int = 3,
-                 centroid: str = "window", sigma_px: float = 1.3) -> StarMeasure:
+                 centroid: str = "psf", sigma_px: float = 1.3,
+                 saturation: float | None = None) -> StarMeasure:
     """Refine every predicted position; flag those that are not a star in the window.
 
     A star is accepted when its window maximum stands ``min_snr`` noise above the local sky
     (median of a 17 x 17 box's border) with at least ``min_pixels`` pixels above 3 noise (a
     hot pixel or a cosmic-ray hit is a single pixel), and its maximum is not on the window's
-    border. ``centroid`` is "paper" (the 5 % average only) or "window" (then the windowed
-    centroid, the default).
+    border. ``centroid`` is "paper" (the 5 % average only), "window" (then the windowed
+    centroid) or "psf" (then, from the windowed centroid, the Gaussian fit, which also gives
+    each star's uncertainty; the default). A centroid that ends more than 2 px from the
+    paper's position is flagged "edge" (another star, or one further than the window).
     """
     xy_pred = np.asarray(xy_pred, float).reshape(-1, 2)
     N = len(xy_pred)
@@ -137,15 +288,23 @@ def refine_stars(image: np.ndarray, xy_pred: np.ndarray, *, half: int = 3, frac:
     flag[(peak - bg) < min_snr * noise] = FAINT
     flag[(npix < min_pixels) & (flag == OK)] = SPURIOUS
     flag[~inside] = OFF_IMAGE
+    if centroid not in ("paper", "window", "psf"):
+        raise ValueError(f"centroid must be 'psf', 'window' or 'paper', got {centroid!r}")
     xy = xy1
-    if centroid == "window":
-        good = flag == OK
-        if np.any(good):
-            xy = xy1.copy()
-            xy[good] = windowed_centroid(image, xy1[good], bg[good], sigma_px)
-            moved = np.hypot(*(xy[good] - xy1[good]).T) > 2.0
-            idx = np.flatnonzero(good)[moved]
-            flag[idx] = EDGE
-    elif centroid != "paper":
-        raise ValueError(f"centroid must be 'window' or 'paper', got {centroid!r}")
-    return StarMeasure(xy, peak, bg, flag)
+    sigma = np.full(N, np.nan)
+    good = flag == OK
+    if centroid != "paper" and np.any(good):
+        xy = xy1.copy()
+        xy[good] = windowed_centroid(image, xy1[good], bg[good], sigma_px)
+        if centroid == "psf":
+            p, sig, red = psf_fit(image, xy[good], bg[good], noise=noise,
+                                  saturation=saturation, sigma0_px=sigma_px)
+            # where the Gaussian does not describe the star (a large saturated core with its
+            # bleed trail and spikes: reduced chi^2 over MAX_CHI2), the windowed centroid,
+            # which assumes only symmetry, is kept; the fit's inflated sigma stays with it
+            fits = red <= MAX_CHI2
+            xy[np.flatnonzero(good)[fits]] = p[fits, :2]
+            sigma[good] = sig
+        moved = np.hypot(*(xy[good] - xy1[good]).T) > 2.0
+        flag[np.flatnonzero(good)[moved]] = EDGE
+    return StarMeasure(xy, peak, bg, flag, sigma)

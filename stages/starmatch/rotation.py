@@ -6,7 +6,11 @@ refined pixels ``(x_i, y_i)``. With the camera model of DESIGN.md (``c = R u``,
 axes, and ``v_i = R u_i``. :func:`wahba` finds the orthonormal R minimising
 ``sum w |v_i - R u_i|^2`` in closed form (SVD, Kabsch/Markley); :func:`refine_rotation` then
 minimises the reprojection error in pixels by Gauss-Newton on a small rotation (and f,
-optionally); :func:`solve_rotation` rejects outlier stars between fits.
+optionally); :func:`solve_rotation` rejects outlier stars between fits. Given each star's
+centroid uncertainty ``sigma_i`` (px), both fits weigh the stars by ``1 / sigma_i^2`` (a
+bright star centroids several times better than a faint one), and a last rejection pass drops
+the stars whose residual is improbable for their own uncertainty (a star blended with an
+uncatalogued neighbour is typically 0.2-0.5 px off, ten of its sigmas).
 
 :func:`gauss_newton_eq14` is the paper's method, for comparison: eq. 14 with the nine entries
 of R free (in our convention: ``(x - xc)/f = r1.u / r3.u``, ``(y - yc)/f = r2.u / r3.u``), from
@@ -76,14 +80,16 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
 
 
 def refine_rotation(R: np.ndarray, u: np.ndarray, xy: np.ndarray, focal_px: float, xc: float,
-                    yc: float, *, fit_focal: bool = False,
-                    iterations: int = 6) -> tuple[np.ndarray, float]:
-    """Gauss-Newton on the pixel reprojection error: ``R <- exp([w]x) R`` (and f)."""
+                    yc: float, *, fit_focal: bool = False, iterations: int = 6,
+                    weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Gauss-Newton on the pixel reprojection error: ``R <- exp([w]x) R`` (and f), each
+    star's squared residual weighted by ``weights`` (1 / sigma^2; equal when None)."""
     R = np.array(R, float)
     f = float(focal_px)
     u = np.asarray(u, float)
     xy = np.asarray(xy, float)
     n = len(u)
+    sw = np.ones(2 * n) if weights is None else np.tile(np.sqrt(np.asarray(weights, float)), 2)
     for _ in range(iterations):
         c = u @ R.T
         cx, cy, cz = c[:, 0], c[:, 1], c[:, 2]
@@ -102,7 +108,7 @@ def refine_rotation(R: np.ndarray, u: np.ndarray, xy: np.ndarray, focal_px: floa
         J = np.concatenate([jx, jy])
         if fit_focal:
             J = np.concatenate([J, np.concatenate([cx / cz, cy / cz])[:, None]], axis=1)
-        delta, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        delta, *_ = np.linalg.lstsq(J * sw[:, None], -r * sw, rcond=None)
         R = _rodrigues(delta[:3]) @ R
         if fit_focal:
             f += float(delta[3])
@@ -115,30 +121,63 @@ def refine_rotation(R: np.ndarray, u: np.ndarray, xy: np.ndarray, focal_px: floa
 def solve_rotation(u: np.ndarray, xy: np.ndarray, focal_px: float, xc: float, yc: float, *,
                    mirrored: bool = False, fit_focal: bool = False, reject_k: float = 4.0,
                    reject_floor_px: float = 0.6, min_stars: int = 3,
-                   solver: str = "wahba") -> RotationFit:
+                   solver: str = "wahba", sigma_px: np.ndarray | None = None,
+                   sigma_floor_px: float = 0.01) -> RotationFit:
     """R from matched stars with outlier rejection: fit, drop stars whose residual exceeds
-    ``max(reject_k * 1.4826 * median residual, reject_floor_px)``, refit, until stable."""
+    ``max(reject_k * 1.4826 * median residual, reject_floor_px)``, refit, until stable.
+
+    With ``sigma_px`` (N,), each star's centroid uncertainty per axis, the Wahba solve and the
+    refinement weigh the stars by ``1 / s_i^2`` (``s_i^2 = sigma_i^2 + sigma_floor_px^2``,
+    the floor for what the centroid's own estimate does not see), and then, from the stars
+    kept so far, those with ``|residual| > reject_k * c * s_i`` are dropped, ``c >= 1`` the
+    robust scale of the normalised residuals (their median over that of a 2-D Gaussian's),
+    refit until stable. Stars without a finite sigma count as the least certain one.
+    """
     u = np.asarray(u, float)
     xy = np.asarray(xy, float)
     used = np.ones(len(u), bool)
     f = float(focal_px)
     R = np.eye(3)
+    weights = s_eff = None
+    if sigma_px is not None and solver == "wahba" and len(u):
+        sig = np.asarray(sigma_px, float)
+        worst = np.nanmax(sig) if np.isfinite(sig).any() else 1.0
+        s_eff = np.sqrt(np.where(np.isfinite(sig), sig, worst) ** 2 + sigma_floor_px ** 2)
+        weights = 1.0 / s_eff ** 2
+
+    def fit(sel, R, f):
+        if solver == "eq14":
+            return nearest_rotation(gauss_newton_eq14(u[sel], xy[sel], f, xc, yc)), f
+        if solver == "wahba":
+            w = None if weights is None else weights[sel]
+            R = wahba(u[sel], pixel_rays(xy[sel], f, xc, yc), w, mirrored=mirrored)
+            return refine_rotation(R, u[sel], xy[sel], f, xc, yc, fit_focal=fit_focal,
+                                   weights=w)
+        raise ValueError(f"solver must be 'wahba' or 'eq14', got {solver!r}")
+
     for _ in range(8):
         if used.sum() < min_stars:
             break
-        if solver == "eq14":
-            R = nearest_rotation(gauss_newton_eq14(u[used], xy[used], f, xc, yc))
-        elif solver == "wahba":
-            R = wahba(u[used], pixel_rays(xy[used], f, xc, yc), mirrored=mirrored)
-            R, f = refine_rotation(R, u[used], xy[used], f, xc, yc, fit_focal=fit_focal)
-        else:
-            raise ValueError(f"solver must be 'wahba' or 'eq14', got {solver!r}")
+        R, f = fit(used, R, f)
         res = np.hypot(*(reproject(R, u, f, xc, yc) - xy).T)
         thr = max(reject_k * 1.4826 * float(np.median(res[used])), reject_floor_px)
         new = res <= thr
         if np.array_equal(new, used):
             break
         used = new
+    if s_eff is not None and used.sum() >= min_stars:
+        kept, R1, f1 = used.copy(), R, f
+        for _ in range(8):
+            z = np.hypot(*(reproject(R, u, f, xc, yc) - xy).T) / s_eff
+            # the median of |residual| / sigma for a 2-D Gaussian is sqrt(2 ln 2) = 1.1774
+            c = max(1.0, float(np.median(z[used])) / 1.1774)
+            new = kept & (z <= reject_k * c)
+            if np.array_equal(new, used) or new.sum() < min_stars:
+                break
+            used = new
+            R, f = fit(used, R, f)
+        if used.sum() < min_stars:
+            used, R, f = kept, R1, f1
     res = np.hypot(*(reproject(R, u, f, xc, yc) - xy).T)
     rms = float(np.sqrt(np.mean(res[used] ** 2))) if used.any() else float("nan")
     return RotationFit(R, f, used, res, rms)

@@ -90,24 +90,39 @@ class Pyramid:
         self.factors = tuple(sorted(set(factors) | {1}))
         self.blur_px, self.blur_full_px = blur_px, blur_full_px
         self.levels: dict[int, np.ndarray] = {}
+        self._means: dict[int, np.ndarray] = {}
+
+    def block_means(self, k: int) -> np.ndarray:
+        """Means of the k x k blocks (before smoothing), made from those of the next finer
+        factor of the pyramid that divides k (a mean of block means is the block mean), so
+        that only the finest level reads the full image."""
+        if k == 1:
+            return self.image
+        if k not in self._means:
+            h, w = (self.height // k) * k, (self.width // k) * k
+            src = max((j for j in self.factors if j < k and k % j == 0), default=1)
+            img = self.block_means(src)
+            self._means[k] = cv2.resize(img[:h // src, :w // src], (w // k, h // k),
+                                        interpolation=cv2.INTER_AREA)
+        return self._means[k]
 
     def __getitem__(self, k: int) -> np.ndarray:
         """Level ``k``, computed on first use (a warm search never needs the coarsest)."""
         if k not in self.levels:
-            img = self.image
             if k == 1:
                 s = self.blur_full_px
-                g = cv2.GaussianBlur(img, (0, 0), s) if s > 0 else img
+                g = cv2.GaussianBlur(self.image, (0, 0), s) if s > 0 else self.image
             else:
-                h, w = (self.height // k) * k, (self.width // k) * k
-                g = cv2.resize(img[:h, :w], (w // k, h // k), interpolation=cv2.INTER_AREA)
+                g = self.block_means(k)
                 g = cv2.GaussianBlur(g, (0, 0), self.blur_px) if self.blur_px > 0 else g
             self.levels[k] = _log_contrast(g)
         return self.levels[k]
 
 
 def _log_contrast(g: np.ndarray) -> np.ndarray:
-    b = float(np.median(g[:: max(1, g.shape[0] // 200), :: max(1, g.shape[1] // 200)]))
+    """``L = log(max(g, b) / b)``, b the sky: the median of a grid of about 100 x 100 pixels
+    (its error, ~1 % of the sky noise, is far under what moves the search)."""
+    b = float(np.median(g[:: max(1, g.shape[0] // 100), :: max(1, g.shape[1] // 100)]))
     b = max(b, 1e-3 * max(float(g.max()), 1e-12), 1e-12)
     return cv2.log(np.maximum(g, np.float32(b)) * np.float32(1.0 / b))
 

@@ -46,8 +46,12 @@ class CalibrateConfig:
     refine_half_px: int = param(3, "refinement window half-size: 3 = 7x7 (Sec. 4.4)")
     refine_frac: float = param(0.05, "refinement: pixels within this fraction of the local "
                                      "maximum are averaged (Sec. 4.4)")
-    centroid: str = param("window", "after the paper's refinement: 'window' (Gaussian-windowed "
-                                    "centroid) or 'paper' (none)")
+    centroid: str = param("psf", "after the paper's refinement: 'psf' (Gaussian fit with "
+                                 "saturated pixels left out, and each star's uncertainty), "
+                                 "'window' (Gaussian-windowed centroid) or 'paper' (none)")
+    weighted: bool = param(True, "weigh the stars by 1/sigma^2 of their centroids in the "
+                                 "rotation solve and reject those many sigmas off ('psf' "
+                                 "centroids only)")
     min_snr: float = param(5.0, "a star's peak must stand this many noise sigma above the sky")
     min_stars: int = param(6, "fewest stars for an accepted calibration")
     min_fraction: float = param(0.5, "fewest accepted stars, as a fraction of the reference "
@@ -106,7 +110,7 @@ class CalibrateStage(Stage):
     """Matches the reference stars in every frame and calibrates its rotation R (and WCS)."""
 
     name = "calibrate"
-    version = "3"
+    version = "4"
     inputs = {
         "manifest": Connection("night_manifest", "the night's stations and regions",
                                prerequisite=True),

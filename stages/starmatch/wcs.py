@@ -33,14 +33,23 @@ def _tangent(ra, dec, ra0, dec0):
     return np.degrees(xi), np.degrees(eta)
 
 
-def fit_tan_wcs(camera: Camera, t_mid, location, grid: int = 7) -> dict[str, float]:
-    """The TAN WCS of a calibrated camera, as the ``wcs_*`` columns of ``calibrations``."""
+def fit_tan_wcs(camera: Camera, t_mid, location, grid: int = 7,
+                to_icrs=None) -> dict[str, float]:
+    """The TAN WCS of a calibrated camera, as the ``wcs_*`` columns of ``calibrations``.
+
+    ``to_icrs``, if given, maps apparent ITRS directions (N, 3) at ``t_mid`` to ICRS (ra,
+    dec) deg in place of astropy (or returns None to leave it to astropy): a run of frames
+    reuses one rigorous transform (:meth:`stages.starmatch.calibrate.SkyCache.icrs_deg`).
+    """
     xs = np.linspace(0, camera.width - 1, grid)
     ys = np.linspace(0, camera.height - 1, grid)
     gx, gy = (a.ravel() for a in np.meshgrid(xs, ys))
     gx = np.concatenate([[camera.xc], gx])
     gy = np.concatenate([[camera.yc], gy])
-    ra, dec = itrs_to_radec_deg(camera.unproject(gx, gy), t_mid, location=location)
+    rays = camera.unproject(gx, gy)
+    radec = to_icrs(rays) if to_icrs is not None else None
+    ra, dec = radec if radec is not None else itrs_to_radec_deg(rays, t_mid,
+                                                                  location=location)
     ra0, dec0 = float(ra[0]), float(dec[0])
     xi, eta = _tangent(ra, dec, ra0, dec0)
     A = np.stack([gx - camera.xc, gy - camera.yc], axis=1)
