@@ -13,6 +13,7 @@ import os
 import platform
 import socket
 import subprocess
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -29,20 +30,121 @@ FileRecord = dict[str, Any]
 
 
 _HASHES: dict[tuple, str] = {}
+_LOCK = threading.Lock()
+STATE_DIR = ".skyrange"
 
 
-def content_hash(path: Path) -> str:
-    """sha256 of a file, remembered for this process by (path, inode, size, mtime).
+class _HashState:
+    """Hashes remembered across runs, as DVC's state database does: one JSON file per night,
+    ``<root>/.skyrange/hashes/<night>.json``, mapping a path (relative to the root) to its
+    inode, size, mtime and sha256.
+
+    A rerun of a night whose inputs did not change then costs a ``stat`` per file instead of
+    reading every frame (10 GB for a 3-hour night). Any rewrite changes the inode (writes are
+    atomic renames) or the size or mtime, and the entry no longer applies. Only a cache: a
+    missing, unreadable or foreign file is ignored and rebuilt. Audits compare outputs by
+    reading them (:func:`schemas.sha256_file`), never through this.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.dirty = False
+        try:
+            data = json.loads(path.read_text())
+            self.entries = {k: tuple(v) for k, v in data["files"].items()} \
+                if data.get("format") == 1 else {}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            self.entries = {}
+
+    def flush(self) -> None:
+        if not self.dirty:
+            return
+        body = json.dumps({"format": 1, "files": dict(sorted(self.entries.items()))},
+                          separators=(",", ":"))
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_write(self.path, "w", durable=False) as fh:
+                fh.write(body)
+            self.dirty = False
+        except OSError:  # a read-only archive: the cache is only lost, nothing is wrong
+            pass
+
+
+_STATES: dict[Path, _HashState] = {}
+
+
+def _state_for(root: Path, path: Path) -> tuple[_HashState, str] | None:
+    try:
+        rel = path.relative_to(root)
+    except ValueError:
+        return None
+    if len(rel.parts) < 2 or rel.parts[0].startswith("."):
+        return None
+    file = root / STATE_DIR / "hashes" / f"{rel.parts[0]}.json"
+    state = _STATES.get(file)
+    if state is None:
+        state = _STATES[file] = _HashState(file)
+    return state, rel.as_posix()
+
+
+def content_hash(path: Path, root: Path | None = None) -> str:
+    """sha256 of a file, remembered by (path, inode, size, mtime): for this process, and
+    under an archive ``root`` also across runs (:class:`_HashState`).
 
     A night's stages all hash the same raw frames; the file's identity and time change with
     any rewrite (atomic writes replace the inode), so a remembered hash is never stale.
     """
+    path = Path(path).resolve()
     st = os.stat(path)
-    key = (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
     digest = _HASHES.get(key)
-    if digest is None:
-        digest = _HASHES[key] = sha256_file(path)
+    if digest is not None:
+        return digest
+    with _LOCK:
+        found = _state_for(Path(root).resolve(), path) if root is not None else None
+        if found is not None:
+            state, rel = found
+            entry = state.entries.get(rel)
+            if entry is not None and tuple(entry[:3]) == key[1:]:
+                _HASHES[key] = entry[3]
+                return entry[3]
+    digest = sha256_file(path)
+    remember(path, st, digest, root)
     return digest
+
+
+def remember(path: Path, st: os.stat_result, digest: str, root: Path | None = None) -> None:
+    """Record a hash computed elsewhere (e.g. on a worker) for the file state ``st``."""
+    path = Path(path).resolve()
+    with _LOCK:
+        _HASHES[(str(path), st.st_ino, st.st_size, st.st_mtime_ns)] = digest
+        found = _state_for(Path(root).resolve(), path) if root is not None else None
+        if found is not None:
+            state, rel = found
+            state.entries[rel] = (st.st_ino, st.st_size, st.st_mtime_ns, digest)
+            state.dirty = True
+
+
+def known_hash(path: Path, root: Path | None = None) -> bool:
+    """Whether :func:`content_hash` would answer without reading the file."""
+    path = Path(path).resolve()
+    st = os.stat(path)
+    if (str(path), st.st_ino, st.st_size, st.st_mtime_ns) in _HASHES:
+        return True
+    with _LOCK:
+        found = _state_for(Path(root).resolve(), path) if root is not None else None
+        if found is None:
+            return False
+        entry = found[0].entries.get(found[1])
+        return entry is not None and tuple(entry[:3]) == (st.st_ino, st.st_size,
+                                                          st.st_mtime_ns)
+
+
+def flush_hash_state() -> None:
+    """Write the remembered hashes of every archive touched (after each stage)."""
+    with _LOCK:
+        for state in _STATES.values():
+            state.flush()
 
 
 def file_record(archive_root: Path, artifact: str, data_id: dict[str, str],
@@ -50,7 +152,7 @@ def file_record(archive_root: Path, artifact: str, data_id: dict[str, str],
     """One file: artifact type, data id, path relative to the root, sha256, size."""
     return {"artifact": artifact, "data_id": dict(sorted(data_id.items())),
             "path": Path(path).resolve().relative_to(archive_root.resolve()).as_posix(),
-            "sha256": content_hash(path), "size": Path(path).stat().st_size}
+            "sha256": content_hash(path, archive_root), "size": Path(path).stat().st_size}
 
 
 @functools.cache

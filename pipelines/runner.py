@@ -14,6 +14,7 @@ import functools
 import hashlib
 import json
 import logging
+import os
 import pickle
 import shutil
 import time
@@ -138,7 +139,7 @@ def check_producers_current(stage: Stage | type[Stage], archive: Archive, night:
             continue
         for rec in record.get("inputs", []):
             path = archive.root / rec["path"]
-            if not path.is_file() or prov.content_hash(path) != rec["sha256"]:
+            if not path.is_file() or prov.content_hash(path, archive.root) != rec["sha256"]:
                 message = (f"stage {stage.name}: input {conn.artifact} is stale: stage {name} "
                            f"made it before {rec['path']} changed; run stage {name!r} first "
                            "(or the whole night)")
@@ -267,7 +268,7 @@ def _is_current(record: dict | None, stage: Stage, params: dict, inputs: list[di
         return False, "inputs changed"
     for out in record.get("outputs", []):
         path = archive.root / out["path"]
-        if not path.is_file() or prov.content_hash(path) != out["sha256"]:
+        if not path.is_file() or prov.content_hash(path, archive.root) != out["sha256"]:
             return False, f"output {out['path']} missing or changed"
     changed = external_changes(record, archive)
     if changed:
@@ -310,6 +311,7 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
     params = _params(stage)
     if out is None:
         check_producers_current(stage, archive, night)
+    _prefetch_hashes(stage, archive, night, executor)
     inputs = input_records(stage, archive, night)
     rec_path = target.provenance_path(night, stage.name)
     previous = prov.read_record(rec_path)
@@ -344,9 +346,43 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
             "git": prov.git_state(), "packages": prov.package_versions(), "host": prov.host(),
             "started_utc": _iso(started), "finished_utc": _iso(finished),
         })
+    prov.flush_hash_state()
     log.info("%s %s: ran in %.2f s, %d outputs", night, stage.name, finished - started,
              len(written))
     return RunResult(stage.name, night, "ran", written, finished - started)
+
+
+def _hash_files(paths: tuple[str, ...]) -> list[tuple[str, tuple, str]]:
+    """On a worker: (path, (inode, size, mtime_ns) before reading, sha256) of each file."""
+    out = []
+    for p in paths:
+        st = os.stat(p)
+        digest = sha256_file(p)
+        if os.stat(p).st_mtime_ns == st.st_mtime_ns:  # unchanged while it was read
+            out.append((p, (st.st_ino, st.st_size, st.st_mtime_ns), digest))
+    return out
+
+
+def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor) -> None:
+    """Hash the inputs not hashed before on the cluster's workers, not one by one here: the
+    first run of a night must read every frame once for provenance (~8 ms a frame)."""
+    workers = getattr(executor, "workers", 1)
+    if executor is None or workers <= 1:
+        return
+    try:
+        refs = [r for rs in input_refs(stage, archive, night).values() for r in rs]
+    except MissingInput:
+        return  # input_records says so, with the message
+    todo = sorted(str(r.path) for r in refs if not prov.known_hash(r.path, archive.root))
+    if len(todo) < 4 * workers:
+        return
+    size = -(-len(todo) // (4 * workers))
+    calls = [(tuple(todo[i:i + size]),) for i in range(0, len(todo), size)]
+    for batch in executor.map_unordered(_hash_files, calls):
+        for p, (ino, nbytes, mtime), digest in batch:
+            st = os.stat(p)
+            if (st.st_ino, st.st_size, st.st_mtime_ns) == (ino, nbytes, mtime):
+                prov.remember(Path(p), st, digest, archive.root)
 
 
 def _sweep_temporaries(stage: Stage, target: Archive, night: str) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
@@ -220,3 +221,77 @@ def test_a_frame_header_is_read_again_after_the_frame_is_rewritten(tmp_path, fra
     assert io.read_header(ref).ra_deg == frame_header.ra_deg
     write_raw_frame(path, small_image, dataclasses.replace(frame_header, ra_deg=17.5))
     assert io.read_header(ref).ra_deg == 17.5
+
+
+@pytest.fixture
+def no_hash_memo(monkeypatch):
+    """A fresh process's view: nothing hashed in memory, every sha256_file call counted."""
+    from pipelines import provenance as prov
+
+    monkeypatch.setattr(prov, "_HASHES", {})
+    monkeypatch.setattr(prov, "_STATES", {})
+    calls = []
+    real = prov.sha256_file
+    monkeypatch.setattr(prov, "sha256_file", lambda p: calls.append(Path(p).name) or real(p))
+    return calls
+
+
+def test_a_rerun_in_a_new_process_reads_no_file_to_hash_it(archive, no_hash_memo):
+    from pipelines import provenance as prov
+
+    run_stage(ToyStage(), archive, NIGHT)
+    assert "tle.txt" in no_hash_memo
+    assert (archive.root / ".skyrange" / "hashes" / f"{NIGHT}.json").is_file()
+    prov._HASHES.clear()
+    prov._STATES.clear()
+    no_hash_memo.clear()
+    assert run_stage(ToyStage(), archive, NIGHT).status == "skipped"
+    assert no_hash_memo == []
+
+
+def test_an_input_rewritten_to_the_same_size_is_hashed_again(archive, no_hash_memo):
+    from pipelines import provenance as prov
+
+    run_stage(ToyStage(), archive, NIGHT)
+    prov._HASHES.clear()
+    prov._STATES.clear()
+    tle = archive.path("tle", night=NIGHT)
+    tle.write_text(tle.read_text().replace("TOY 1", "TOY 2"))
+    assert run_stage(ToyStage(), archive, NIGHT).status == "ran"
+
+
+def test_an_unreadable_hash_state_is_only_a_lost_cache(archive, no_hash_memo):
+    from pipelines import provenance as prov
+
+    run_stage(ToyStage(), archive, NIGHT)
+    (archive.root / ".skyrange" / "hashes" / f"{NIGHT}.json").write_text("{not json")
+    prov._HASHES.clear()
+    prov._STATES.clear()
+    assert run_stage(ToyStage(), archive, NIGHT).status == "skipped"
+    assert "tle.txt" in no_hash_memo
+
+
+def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo, monkeypatch):
+    from pipelines import provenance as prov
+    from pipelines import runner
+
+    for i in range(12):  # enough files to be worth shipping
+        archive.path("tle", night=NIGHT).with_name(f"extra{i}.txt").write_text(str(i))
+    on_workers = []
+
+    class TwoWorkers:
+        workers = 2
+
+        def map_unordered(self, fn, calls):
+            for args in calls:
+                on_workers.extend(Path(p).name for p in args[0])
+                yield fn(*args)
+
+    monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
+        type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
+    runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    assert sorted(on_workers) == sorted(f"extra{i}.txt" for i in range(12))
+    no_hash_memo.clear()
+    for p in archive.night_dir(NIGHT).glob("extra*.txt"):
+        assert prov.content_hash(p, archive.root) == prov.sha256_file(p)
+    assert len(no_hash_memo) == 12  # only the check above read them: the memo answered
