@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -232,3 +233,148 @@ def test_bench_correspondence_and_triangulation_per_pair(paper_stereo_rig):
     print(f"\ncorrespondence + triangulation: {ms:.2f} ms per pair "
           f"(10 candidates a side; acceptance <= 5 ms)")
     assert ms <= 5.0
+
+
+def _part(a, b, t0, t1):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return a + t0 * (b - a), a + t1 * (b - a)
+
+
+def test_a_fragment_of_the_right_streak_is_matched_from_its_own_centroid(paper_stereo_rig):
+    """Only 30 % of the right streak was detected, away from the middle: the left centroid's
+    epipolar line misses it, the fragment's own epipolar line crosses the left streak."""
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    res = match_pair(_blobs([(l0, l1)]), _blobs([_part(r0, r1, 0.6, 0.9)]), rig["cam_l"],
+                     rig["o_l"], rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["detection"]
+    assert res.method[0] == "axis right-to-left"
+    # the matched instant is the fragment's middle (75 % of the exposure), not mid-exposure;
+    # the object moves ~1 km along the track, hardly at all in range
+    assert abs(res.range_left_km[0] - np.linalg.norm(X - rig["o_l"])) < 2.0
+    assert 0 < res.sigma_range_km[0] < 100
+
+
+def test_a_streak_split_in_two_on_one_side_is_ranged(paper_stereo_rig):
+    """A star's mask cut the right streak around its middle, where the left centroid's
+    epipolar line falls: each right piece is matched from its own centroid."""
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    res = match_pair(_blobs([(l0, l1)]), _blobs([_part(r0, r1, 0.0, 0.43),
+                                                 _part(r0, r1, 0.58, 1.0)]),
+                     rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
+    det = res.detections
+    assert len(det) == 1  # one left blob, assigned one to one
+    assert abs(res.range_left_km[det[0]] - np.linalg.norm(X - rig["o_l"])) < 2.0
+
+
+def test_a_streak_cut_by_the_right_image_edge_is_ranged(paper_stereo_rig):
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    res = match_pair(_blobs([(l0, l1)]), _blobs([_part(r0, r1, 0.0, 0.25)], edge=[True]),
+                     rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["detection"]
+    assert abs(res.range_left_km[0] - np.linalg.norm(X - rig["o_l"])) < 2.0
+
+
+def test_a_fragment_turned_away_from_the_streak_is_not_matched(paper_stereo_rig):
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    a, b = _part(r0, r1, 0.6, 0.9)
+    c, h = 0.5 * (a + b), 0.5 * (b - a)
+    rot = np.radians(45.0)
+    h = np.array([np.cos(rot) * h[0] - np.sin(rot) * h[1], np.sin(rot) * h[0] + np.cos(rot) * h[1]])
+    res = match_pair(_blobs([(l0, l1)]), _blobs([(c - h, c + h)]), rig["cam_l"], rig["o_l"],
+                     rig["cam_r"], rig["o_r"])
+    assert len(res.detections) == 0
+
+
+def test_a_point_like_blob_beside_a_streak_is_not_taken_for_a_part_of_it(paper_stereo_rig):
+    """A compact blob (hot pixel, cosmic ray) on the other side's streak band has no axis to
+    show it belongs to the streak: it is not matched as a fragment."""
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    a, b = _part(r0, r1, 0.7, 0.74)
+    res = match_pair(_blobs([(l0, l1)]), _blobs([(a, b)]), rig["cam_l"], rig["o_l"],
+                     rig["cam_r"], rig["o_r"])
+    assert len(res.detections) == 0
+
+
+def test_sigma_is_honest_for_fragments_under_pixel_noise(paper_stereo_rig):
+    """|error| <= 2 sigma for >= 90 % of fragment matches, with the blobs' own uncertainty
+    (axis position and direction) set to the noise actually added."""
+    rig = paper_stereo_rig
+    rng = np.random.default_rng(5)
+    X0 = rig["target"]
+    z = []
+    sig_perp = 0.08
+    for _ in range(200):
+        X = X0 + rng.normal(0, 30.0, 3)
+        (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, rng.uniform(0, 180)))
+        t0 = rng.uniform(0.0, 0.5)
+        sides = []
+        for a, b in ((l0, l1), _part(r0, r1, t0, t0 + rng.uniform(0.15, 0.4))):
+            a, b = np.asarray(a), np.asarray(b)
+            length = np.linalg.norm(b - a)
+            u = (b - a) / length
+            nrm = np.array([-u[1], u[0]])
+            # centroid across the axis and axis direction, errors as the blob model says
+            ang = sig_perp * np.sqrt(12) / length
+            da = rng.normal(0, ang)
+            c = 0.5 * (a + b) + rng.normal(0, sig_perp) * nrm
+            ur = np.cos(da) * u + np.sin(da) * nrm
+            a2, b2 = c - 0.5 * length * ur, c + 0.5 * length * ur
+            blob = _blobs([(a2, b2)])
+            sides.append(dataclasses.replace(blob, sig_perp=np.array([sig_perp]),
+                                             sig_angle=np.array([ang])))
+        res = match_pair(sides[0], sides[1], rig["cam_l"], rig["o_l"], rig["cam_r"],
+                         rig["o_r"], MatchParams(sigma_centroid_px=0.3))
+        if len(res.detections):
+            k = res.detections[0]
+            z.append((res.range_left_km[k] - np.linalg.norm(X - rig["o_l"]))
+                     / res.sigma_range_km[k])
+    z = np.abs(np.array(z))
+    assert len(z) >= 180
+    assert np.mean(z <= 2) >= 0.9
+    assert np.mean(z <= 1) <= 0.9  # and not inflated
+
+
+def test_blob_uncertainty_matches_thresholded_noisy_streaks():
+    """The model against an independent computation: Gaussian streaks (FWHM 3.4 px, 30 DNU
+    over a noise of 2.5 DNU) thresholded at 10 DNU, their pixel sets' perpendicular mean and
+    principal axis (numpy covariance) scattered over 300 noise draws."""
+    from stages.triangulate import blob_uncertainty
+
+    rng = np.random.default_rng(11)
+    s = 3.4 / 2.355
+    for length, amp in ((60.0, 30.0), (20.0, 40.0)):
+        yy, xx = np.mgrid[0:40, 0:length + 30]
+        x0 = 15.0
+        perp, angs, model = [], [], []
+        for _ in range(300):
+            yc = 20.0 + rng.uniform(-0.5, 0.5)
+            # a segment of length L along x convolved with the PSF
+            from scipy.special import erf
+            prof = np.exp(-0.5 * ((yy - yc) / s) ** 2)
+            along = 0.5 * (erf((xx - x0) / (np.sqrt(2) * s))
+                           - erf((xx - x0 - length) / (np.sqrt(2) * s)))
+            img = amp * prof * along + rng.normal(0, 2.5, xx.shape)
+            ys, xs = np.nonzero(img > 10.0)
+            cov = np.cov(np.stack([xs, ys]).astype(float))
+            w_, v_ = np.linalg.eigh(cov)
+            angs.append(np.arctan2(v_[1, 1], v_[0, 1]))
+            perp.append(ys.mean() - yc)
+            pmin = np.sqrt(12 * w_[0])
+            tproj = xs
+            model.append(blob_uncertainty(len(xs), pmin, tproj.max() - tproj.min()))
+        angs = np.array(angs)
+        angs = (angs + np.pi / 2) % np.pi - np.pi / 2
+        m_perp = np.median([m[0] for m in model])
+        m_ang = np.median([m[1] for m in model])
+        assert 0.6 <= np.std(perp) / m_perp <= 1.4
+        assert 0.6 <= np.std(angs) / m_ang <= 1.4

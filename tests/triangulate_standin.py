@@ -23,6 +23,7 @@ import pandas as pd
 from geometry import Camera, Station, rotation_to_quaternion
 from pipelines.simulate import simulate_night
 from schemas import Archive, make_pair_id, read_table, write_table
+from stages.triangulate import blob_uncertainty
 
 TLE_REAL = "tle_2012-10-22_gnss_molniya.txt"
 DETECT_DNU = 8.0  # streaks fainter than this are not detected by the stand-in differencing
@@ -120,17 +121,24 @@ def _blob(pair_id, side, frame, bid, q0, q1, rng, edge, noise_px, brightness):
     length = float(np.hypot(*d))
     u = d / length if length > 0 else np.array([1.0, 0.0])
     n = np.array([-u[1], u[0]])
-    k = noise_px / 0.5  # noise scale: 0.5 px along a streak's ends, 0.05 px across its axis
-    perp = rng.normal(0, 0.05 * k)
-    q0 = q0 + perp * n + rng.normal(0, noise_px) * u
-    q1 = q1 + perp * n + rng.normal(0, noise_px) * u
+    k = noise_px / 0.5  # noise scale: 0.5 px along a streak's ends
+    width = 2.6
+    n_px = int(max(10, (length + 2) * 3))
+    # across the axis and in direction, the blob errs as much as its pixel count and width
+    # say it does (stages.triangulate.blob_uncertainty; pinned on its own against thresholded
+    # noisy streaks and on the real chain)
+    sig_perp, sig_ang = blob_uncertainty(n_px, width, length)
+    perp = rng.normal(0, float(sig_perp) * k)
+    turn = rng.normal(0, float(sig_ang) * k)
+    c0 = 0.5 * (q0 + q1)
+    u2 = np.cos(turn) * u + np.sin(turn) * n
+    q0 = c0 - 0.5 * length * u2 + perp * n + rng.normal(0, noise_px) * u2
+    q1 = c0 + 0.5 * length * u2 + perp * n + rng.normal(0, noise_px) * u2
     d = q1 - q0
     length = float(np.hypot(*d))
     angle = float(np.degrees(np.arctan2(d[1], d[0])))
-    c = 0.5 * (q0 + q1) + rng.normal(0, 0.3 * k) * u + rng.normal(0, 0.03 * k) * n
-    cw = c + rng.normal(0, 0.2 * k) * u + rng.normal(0, 0.05 * k) * n
-    width = 2.6
-    n_px = int(max(10, (length + 2) * 3))
+    c = 0.5 * (q0 + q1) + rng.normal(0, 0.3 * k) * u2
+    cw = c + rng.normal(0, 0.2 * k) * u2 + rng.normal(0, 0.05 * k) * n
     return {"pair_id": pair_id, "side": side, "frame_id": frame, "blob_id": bid, "n_px": n_px,
             "n_fragments": 1, "x_px": c[0], "y_px": c[1], "xw_px": cw[0], "yw_px": cw[1],
             "angle_deg": angle, "x0_px": q0[0], "y0_px": q0[1], "x1_px": q1[0],

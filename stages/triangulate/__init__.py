@@ -6,9 +6,10 @@ Modules: :mod:`.match` (epipolar matching, triangulation, validation, sigma),
 """
 
 from .identify import IdentifyParams, identify
-from .match import Blobs, MatchParams, MatchResult, match_pair
+from .match import Blobs, MatchParams, MatchResult, blob_uncertainty, match_pair
 from .stage import TriangulateConfig, TriangulateStage, camera_from_row, sigma_calibration_px
 
-__all__ = ["Blobs", "IdentifyParams", "MatchParams", "MatchResult", "TriangulateConfig",
+__all__ = ["Blobs", "blob_uncertainty", "IdentifyParams", "MatchParams", "MatchResult",
+           "TriangulateConfig",
            "TriangulateStage", "camera_from_row", "identify", "match_pair",
            "sigma_calibration_px"]

@@ -35,9 +35,36 @@ from scipy.optimize import linear_sum_assignment
 
 from geometry import epipolar_segment, range_sigma_km, triangulate
 
-__all__ = ["Blobs", "MatchParams", "MatchResult", "match_pair"]
+__all__ = ["Blobs", "MatchParams", "MatchResult", "blob_uncertainty", "match_pair"]
 
 _BIG = 1e9
+
+#: Scale factors of :func:`blob_uncertainty`, measured on the real chain (rendered paper
+#: night, seed 2: 298 candidate blobs of MEO and Molniya streaks against the simulator's true
+#: tracks; 68th percentile of |error| / (width / sqrt(12 n)) = 0.56, of |angle error| /
+#: (width / (length sqrt(n))) = 0.64; both rounded up for their heavier tails).
+PERP_FACTOR = 0.7
+ANGLE_FACTOR = 0.8
+PERP_FLOOR_PX = 0.02
+
+
+def blob_uncertainty(n_px, width_px, length_px):
+    """Each blob's 1-sigma centroid position across its axis (px) and axis direction (rad).
+
+    The blob's n pixels spread over its width w across the axis (the perpendicular spread of a
+    bar of width w is w / sqrt(12)) and over its length L along it (L / sqrt(12)). Which edge
+    pixels pass the threshold is a matter of noise, so the perpendicular mean of the pixels
+    errs by about w / sqrt(12 n) and the fitted axis direction by about that over the lever
+    arm, w / (L sqrt(n)); a short, thin or faint blob (few pixels) is placed less well. The
+    scale factors (:data:`PERP_FACTOR`, :data:`ANGLE_FACTOR`) are measured against the
+    simulator's true tracks.
+    """
+    n = np.maximum(np.asarray(n_px, float), 1.0)
+    w = np.maximum(np.asarray(width_px, float), 1.0)
+    L = np.maximum(np.asarray(length_px, float), 1.0)
+    perp = np.hypot(PERP_FACTOR * w / np.sqrt(12.0 * n), PERP_FLOOR_PX)
+    ang = ANGLE_FACTOR * w / (L * np.sqrt(n))
+    return perp, np.minimum(ang, np.pi / 2)
 
 
 @dataclass(frozen=True)
@@ -50,8 +77,9 @@ class MatchParams:
     min_length_ratio: float = 0.4
     min_axis_length_px: float = 6.0
     sigma_axis_px: float = 0.1
-    sigma_centroid_px: float = 1.0
+    sigma_centroid_px: float = 0.45
     sigma_point_px: float = 0.7
+    partial_ratio: float = 0.8
     max_overlay_px: float = 1.0
     max_point_offset_sigmas: float = 3.0
     max_brightness_ratio: float = 3.0
@@ -79,10 +107,16 @@ class Blobs:
     width: np.ndarray
     edge: np.ndarray  # touches the image edge
     brightness: np.ndarray | None = None  # mean DNU (NaN: unknown)
+    # the blob's own 1-sigma uncertainties (None: MatchParams' constants): its centroid across
+    # the axis (px) and its axis direction (rad); see :func:`blob_uncertainty`
+    sig_perp: np.ndarray | None = None
+    sig_angle: np.ndarray | None = None
 
     @classmethod
-    def from_frame(cls, df, centroid: str = "geometric") -> Blobs:
-        """From rows of the ``candidates`` artifact (one side of one pair)."""
+    def from_frame(cls, df, centroid: str = "geometric", uncertainty: bool = True) -> Blobs:
+        """From rows of the ``candidates`` artifact (one side of one pair); with
+        ``uncertainty`` each blob's own centroid and axis uncertainty from its pixel count and
+        width (:func:`blob_uncertainty`)."""
         if centroid == "weighted":
             x = np.where(np.isfinite(df.xw_px), df.xw_px, df.x_px).astype(float)
             y = np.where(np.isfinite(df.yw_px), df.yw_px, df.y_px).astype(float)
@@ -90,12 +124,25 @@ class Blobs:
             x, y = df.x_px.to_numpy(float), df.y_px.to_numpy(float)
         a = np.radians(df.angle_deg.to_numpy(float))
         a = np.where(np.isfinite(a), a, 0.0)
+        length = np.nan_to_num(df.length_px.to_numpy(float))
+        width = np.nan_to_num(df.width_px.to_numpy(float), nan=1.0)
+        perp = ang = None
+        if uncertainty:
+            perp, ang = blob_uncertainty(df.n_px.to_numpy(float), width, length)
         return cls(df.blob_id.to_numpy(np.int64), x, y, np.cos(a), np.sin(a),
                    df.x0_px.to_numpy(float), df.y0_px.to_numpy(float),
-                   df.x1_px.to_numpy(float), df.y1_px.to_numpy(float),
-                   np.nan_to_num(df.length_px.to_numpy(float)),
-                   np.nan_to_num(df.width_px.to_numpy(float), nan=1.0),
-                   df.touches_edge.to_numpy(bool), df.mean_dnu.to_numpy(float))
+                   df.x1_px.to_numpy(float), df.y1_px.to_numpy(float), length, width,
+                   df.touches_edge.to_numpy(bool), df.mean_dnu.to_numpy(float), perp, ang)
+
+    def perp(self, p: MatchParams) -> np.ndarray:
+        """1-sigma position across the axis (px) of each blob's centroid."""
+        if self.sig_perp is not None:
+            return self.sig_perp
+        return np.full(len(self), p.sigma_axis_px)
+
+    def angle(self) -> np.ndarray:
+        """1-sigma direction of each blob's axis (rad; 0 with the constant model)."""
+        return self.sig_angle if self.sig_angle is not None else np.zeros(len(self))
 
     def __len__(self) -> int:
         return len(self.x)
@@ -164,12 +211,20 @@ class _Directional:
         elong_a = (A.length >= p.min_axis_length_px) & (A.length >= 1.5 * A.width)
         elong_b = (B.length >= p.min_axis_length_px) & (B.length >= 1.5 * B.width)
         both = elong_a[:, None] & elong_b[None, :]
-        # uncertainties (px): perpendicular to the axes and along them
-        perp_a = np.hypot(p.sigma_axis_px, sig_cal_a)
-        perp_b = np.hypot(p.sigma_axis_px, sig_cal_b)
+        # uncertainties (px): each blob's centroid across its axis; B's axis at the
+        # intersection, s px from its centroid, also by its direction's uncertainty
+        perp_a_blob, perp_b_blob = A.perp(p), B.perp(p)
+        s_fin = np.nan_to_num(s, nan=0.0, posinf=0.0, neginf=0.0)
+        perp_b_at = np.hypot(perp_b_blob[None, :], s_fin * B.angle()[None, :])
+        perp_a = np.hypot(perp_a_blob, sig_cal_a)[:, None]
+        perp_b = np.hypot(perp_b_at, sig_cal_b)
+        # B's axis is what the match needs; a compact A (a short streak blurred round, a
+        # saturated flare) still has its centroid on the track, and it is placed across the
+        # track (the direction that B's axis gives) as well as its pixels allow
+        axis_b = np.broadcast_to(elong_b[None, :], (nA, nB))
         with np.errstate(divide="ignore"):
-            ax_a = np.where(both, perp_a / sin_t, np.inf)
-            ax_b = np.where(both, perp_b / sin_t, np.inf)
+            ax_a = np.where(axis_b, perp_a / sin_t, np.inf)
+            ax_b = np.where(axis_b, perp_b / sin_t, np.inf)
         sigma_axis_disp = np.hypot(ax_a, ax_b)
         # transferred geometry first (needed by the centroid sigma): A's axis in B's image
         tx0, ty0, _ = cam_b.project(cam_a.unproject(A.x - A.ux, A.y - A.uy))
@@ -190,8 +245,8 @@ class _Directional:
                            p.sigma_point_px)
         along_b = np.where(elong_b[None, :], np.hypot(p.sigma_centroid_px, half_b),
                            p.sigma_point_px)
-        pt_a = np.where(elong_a, p.sigma_axis_px, p.sigma_point_px)
-        pt_b = np.where(elong_b, p.sigma_axis_px, p.sigma_point_px)
+        pt_a = np.where(elong_a, perp_a_blob, p.sigma_point_px)
+        pt_b = np.where(elong_b, perp_b_blob, p.sigma_point_px)
         speed = np.maximum(A.length, 0.0) / max(p.exptime_s, 1e-9)  # px/s
         motion = np.abs(dt_s) * speed[:, None] * cos_t
         cen_a = np.sqrt((along_a * cos_t) ** 2 + (pt_a[:, None] * sin_t) ** 2
@@ -199,8 +254,9 @@ class _Directional:
         cen_b = np.sqrt((along_b * cos_t) ** 2 + (pt_b[None, :] * sin_t) ** 2
                         + sig_cal_b**2 + 0.5 * motion**2)
         sigma_cen_disp = np.hypot(cen_a, cen_b)
-        use_axis = both & (sigma_axis_disp < sigma_cen_disp) & np.isfinite(xb_axis)
-        use_axis &= np.abs(s) <= B.length[None, :] / 2.0 + p.max_crossing_px + 3 * ax_b
+        use_axis = axis_b & (sigma_axis_disp < sigma_cen_disp) & np.isfinite(xb_axis)
+        self.within = np.abs(s) <= B.length[None, :] / 2.0 + p.max_crossing_px + 3 * ax_b
+        use_axis &= self.within
         self.xa = np.broadcast_to(A.x[:, None], (nA, nB))
         self.ya = np.broadcast_to(A.y[:, None], (nA, nB))
         self.xb = np.where(use_axis, xb_axis, B.x[None, :])
@@ -212,14 +268,17 @@ class _Directional:
         self.cross = cross
         self.theta_deg = np.degrees(np.arcsin(np.clip(sin_t, 0, 1)))
         # shape consistency: orientation (mod 180 deg) and length, A's axis carried into B's
-        # image through the directions (the cameras' rolls, scales and mirroring differ)
+        # image through the directions (the cameras' rolls, scales and mirroring differ); a
+        # short blob's axis is uncertain, and the tolerance says so
         cos_ab = np.abs(tdx[:, None] * B.ux[None, :] + tdy[:, None] * B.uy[None, :])
         ang = np.degrees(np.arccos(np.clip(np.nan_to_num(cos_ab, nan=1.0), 0.0, 1.0)))
-        ratio = np.minimum(la, lb) / np.maximum(np.maximum(la, lb), 1e-9)
-        clipped = A.edge[:, None] | B.edge[None, :]
-        short = np.maximum(la, lb) < 2 * p.min_axis_length_px
-        self.shape_ok = ((~both) | (ang <= p.max_angle_diff_deg)) & (
-            clipped | (ratio >= p.min_length_ratio) | short)
+        ang_tol = np.maximum(p.max_angle_diff_deg, 3 * np.degrees(
+            np.hypot(A.angle()[:, None], B.angle()[None, :])))
+        self.ratio = np.minimum(la, lb) / np.maximum(np.maximum(la, lb), 1e-9)
+        self.short = np.maximum(la, lb) < 2 * p.min_axis_length_px
+        self.a_shorter = la <= lb
+        self.angle_ok = (~both) | (ang <= ang_tol)
+        self.length_ok = (self.ratio >= p.min_length_ratio) | self.short
         self.e = e
         self.elong_a, self.elong_b = elong_a, elong_b
         self.near = seg_dist <= p.max_epipolar_px
@@ -231,11 +290,12 @@ class _Directional:
         self.crosses = np.where(point, cross <= np.minimum(point_tol, p.max_crossing_px + cal),
                                 cross <= p.max_crossing_px + cal)
         # the same object in the same exposure: comparable surface brightness on both sides
+        self.bright_ok = np.ones((nA, nB), bool)
         if A.brightness is not None and B.brightness is not None:
             ba, bb = A.brightness[:, None], B.brightness[None, :]
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio_b = np.maximum(ba, bb) / np.minimum(ba, bb)
-            self.shape_ok &= ~(ratio_b > p.max_brightness_ratio)
+            self.bright_ok = ~(ratio_b > p.max_brightness_ratio)
 
 
 def _sigma_cal(value: float | None) -> float:
@@ -295,35 +355,69 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     sig_disp2 = np.hypot(rl.sig_a[j, i], rl.sig_b[j, i])
     tol = (p.symmetric_k * np.minimum(sig_disp1, sig_disp2) * km_per_px
            + p.symmetric_floor_km)
+    # a couple is partial when one blob is only a part of the other's streak: cut by the image
+    # edge, or a fragment (a star's mask, a faint end, the other frame's streak in the
+    # background took the rest). The two centroids are then different points of the track:
+    # only the direction from the part's centroid to the whole streak's axis finds the
+    # corresponding point, so the couple is matched in whichever direction holds, and the
+    # symmetric check gives way to the containment of the part in the whole
+    ratio = lr.ratio[i, j]
+    clipped = left.edge[i] | right.edge[j]
+    partial = (clipped | (ratio < p.partial_ratio)) & ~lr.short[i, j]
+    tol_ov = p.max_overlay_px + 3 * np.hypot(sl, sr)
     overlay_ok = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
-                          rng1, p.max_overlay_px + 3 * np.hypot(sl, sr))
-    outcome = np.full(n, "", dtype=object)
-    outcome[:] = "detection"
+                          rng1, tol_ov, p, contain=partial)
+    overlay_ok2 = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
+                           rng2, tol_ov, p, contain=partial)
+    bright = lr.bright_ok[i, j]
+    angle = lr.angle_ok[i, j]
     checks = [
         (~lr.crosses[i, j], "epipolar line misses the right blob"),
-        (~lr.shape_ok[i, j], "orientation or length differ"),
+        (~(angle & bright & (lr.length_ok[i, j] | partial)), "orientation or length differ"),
         (~in_gate, "range out of gate"),
         (~overlay_ok, "streaks do not overlay at the triangulated range"),
         (~(rl.near[j, i] & rl.crosses[j, i]), "no right-to-left match"),
         (~in_gate2, "right-to-left range out of gate"),
         (~(np.abs(rng1 - rng2) <= tol), "right-to-left range disagrees"),
     ]
-    # a streak cut by the image edge has its centroid elsewhere on the track than the other
-    # side's: the right-to-left match of the centroids then has no counterpart to find. The
-    # left-to-right match (axis through the whole visible streak) still holds; the overlay and
-    # gate checks stand in for the symmetric one.
-    clipped = left.edge[i] | right.edge[j]
+    outcome = np.full(n, "detection", dtype=object)
     for k, (bad, why) in enumerate(checks):
-        if "right-to-left" in why:
-            checks[k] = (bad & ~clipped, why)
+        if "right-to-left" in why:  # partial couples are judged one direction at a time
+            checks[k] = (bad & ~partial, why)
     for bad, why in reversed(checks):  # the first failed check names the outcome
         outcome[bad] = why
+    # partial couples: left to right as above, or right to left (the right blob's centroid,
+    # the left streak's axis), each on its own checks; the better conditioned one is kept
+    fwd = partial & (outcome == "detection")
+    rev = (partial & rl.near[j, i] & rl.crosses[j, i] & angle & bright & in_gate2
+           & overlay_ok2)
+    # a point-like small part of a long streak has no direction of its own to confirm it
+    # lies on the streak (a compact blob of about the streak's length may: a flare)
+    sized = ratio >= p.min_length_ratio
+    rev &= rl.elong_a[j] | sized
+    fwd &= lr.elong_a[i] | ~lr.a_shorter[i, j] | sized
+    use_rev = rev & (~fwd | (sig_disp2 < sig_disp1))
+    outcome[partial & ~fwd & ~rev & (outcome == "detection")] = \
+        "a part of a streak that lies on no other"
+    outcome[use_rev] = "detection"
+    # the chosen direction's points and range
+    xl = np.where(use_rev, xl2, xl)
+    yl = np.where(use_rev, yl2, yl)
+    xr = np.where(use_rev, xr2, xr)
+    yr = np.where(use_rev, yr2, yr)
+    rng = np.where(use_rev, rng2, rng1)
+    rng_right = np.where(use_rev, tri2.range_right_km, tri.range_right_km)
+    pos = np.where(use_rev[:, None], tri2.position_km, tri.position_km)
+    sig_left = np.where(use_rev, rl.sig_b[j, i], lr.sig_a[i, j])
+    sig_right = np.where(use_rev, rl.sig_a[j, i], lr.sig_b[i, j])
+    axis = np.where(use_rev, rl.use_axis[j, i], lr.use_axis[i, j])
     ok = np.flatnonzero(outcome == "detection")
     if len(ok) > 1:
         cost = np.full((nL, nR), _BIG)
         cost[i[ok], j[ok]] = (lr.cross[i[ok], j[ok]] + rl.cross[j[ok], i[ok]]
                               + 0.01 * (lr.seg_dist[i[ok], j[ok]] + rl.seg_dist[j[ok], i[ok]])
-                              + np.abs(rng1[ok] - rng2[ok]) / np.maximum(tol[ok], 1e-9))
+                              + np.where(partial[ok], 1.0, np.abs(rng1[ok] - rng2[ok])
+                                         / np.maximum(tol[ok], 1e-9)))
         rows, cols = linear_sum_assignment(cost)
         chosen = {(r, c) for r, c in zip(rows, cols, strict=True) if cost[r, c] < _BIG}
         for k in ok:
@@ -334,22 +428,23 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     if len(det):
         sigma[det] = range_sigma_km(
             cam_l, o_l, xl[det], yl[det], cam_r, o_r, xr[det], yr[det],
-            sigma_left_px=lr.sig_a[i[det], j[det]], sigma_right_px=lr.sig_b[i[det], j[det]],
-            refine=p.refine)
-        vague = det[sigma[det] > p.max_sigma_range_frac * rng1[det]]
+            sigma_left_px=sig_left[det], sigma_right_px=sig_right[det], refine=p.refine)
+        vague = det[sigma[det] > p.max_sigma_range_frac * rng[det]]
         outcome[vague] = "too uncertain (sigma over the limit)"
         sigma[vague] = np.nan
-    method = np.where(lr.use_axis[i, j], "axis", "centroid").astype(object)
+    method = np.where(axis, "axis", "centroid").astype(object)
+    method[use_rev] = method[use_rev] + " right-to-left"
     return MatchResult(i, j, xl, yl, xr, yr, lr.seg_dist[i, j], lr.cross[i, j],
-                       lr.theta_deg[i, j], method, rng1, tri.range_right_km, rng2,
-                       tri.position_km, sigma, outcome)
-
+                       lr.theta_deg[i, j], method, rng, rng_right, rng2, pos, sigma, outcome)
 
 
 def _overlay(A: Blobs, B: Blobs, i, j, elong_a, elong_b, cam_a, o_a, cam_b, o_b, range_km,
-             tol_px):
-    """Do the left streaks i, carried into the right image at the triangulated range, lie on
-    the right streaks j (both ends within ``tol_px`` of the axis, extents overlapping)?"""
+             tol_px, p: MatchParams, contain=None):
+    """Do the left streaks i, carried into the right image at the triangulated range, and the
+    right streaks j lie on one line (the shorter's ends within ``tol_px`` plus 3 sigma of the
+    longer's axis, whose direction is uncertain too) with overlapping extents? Where
+    ``contain`` (a partial couple) the shorter must lie within the longer's extent, unless
+    the longer is cut by the image edge."""
     ok = np.ones(len(i), bool)
     both = elong_a[i] & elong_b[j] & np.isfinite(range_km)
     if not both.any():
@@ -361,14 +456,40 @@ def _overlay(A: Blobs, B: Blobs, i, j, elong_a, elong_b, cam_a, o_a, cam_b, o_b,
         pts = o_a + r * cam_a.unproject(xe, ye)
         x, y, _ = cam_b.project(pts - o_b)
         ends.append((x, y))
-    ux, uy = B.ux[jj], B.uy[jj]
-    bx, by = 0.5 * (B.x0[jj] + B.x1[jj]), 0.5 * (B.y0[jj] + B.y1[jj])
-    perp = [np.abs((x - bx) * -uy + (y - by) * ux) for x, y in ends]
-    along = [(x - bx) * ux + (y - by) * uy for x, y in ends]
-    half = 0.5 * np.hypot(B.x1[jj] - B.x0[jj], B.y1[jj] - B.y0[jj])
-    lo, hi = np.minimum(*along), np.maximum(*along)
+    (ax0, ay0), (ax1, ay1) = ends
+    bx0, by0, bx1, by1 = B.x0[jj], B.y0[jj], B.x1[jj], B.y1[jj]
+    la = np.hypot(ax1 - ax0, ay1 - ay0)
+    lb = np.hypot(bx1 - bx0, by1 - by0)
+    a_ref = la >= lb  # the longer one is the reference line
+    rx0, ry0 = np.where(a_ref, ax0, bx0), np.where(a_ref, ay0, by0)
+    rx1, ry1 = np.where(a_ref, ax1, bx1), np.where(a_ref, ay1, by1)
+    qx0, qy0 = np.where(a_ref, bx0, ax0), np.where(a_ref, by0, ay0)
+    qx1, qy1 = np.where(a_ref, bx1, ax1), np.where(a_ref, by1, ay1)
+    lref = np.maximum(np.where(a_ref, la, lb), 1e-9)
+    ux, uy = (rx1 - rx0) / lref, (ry1 - ry0) / lref
+    cx, cy = 0.5 * (rx0 + rx1), 0.5 * (ry0 + ry1)
+    half = 0.5 * lref
+    perp_a, perp_b = A.perp(p)[ii], B.perp(p)[jj]
+    ang_a, ang_b = A.angle()[ii], B.angle()[jj]
+    ref_perp, ref_ang = np.where(a_ref, perp_a, perp_b), np.where(a_ref, ang_a, ang_b)
+    tst_perp, tst_ang = np.where(a_ref, perp_b, perp_a), np.where(a_ref, ang_b, ang_a)
+    tst_half = 0.5 * np.where(a_ref, lb, la)
+    perps, alongs = [], []
+    for qx, qy in ((qx0, qy0), (qx1, qy1)):
+        along = (qx - cx) * ux + (qy - cy) * uy
+        perp = np.abs((qx - cx) * -uy + (qy - cy) * ux)
+        sig = np.sqrt(ref_perp**2 + (along * ref_ang) ** 2 + tst_perp**2
+                      + (tst_half * tst_ang) ** 2)
+        perps.append(perp <= tol_px + 3 * sig)
+        alongs.append(along)
+    lo, hi = np.minimum(*alongs), np.maximum(*alongs)
     overlap = np.minimum(hi, half) - np.maximum(lo, -half)
-    good = (np.maximum(*perp) <= tol_px) & (overlap >= -tol_px)
-    ok[k] = np.where(np.isfinite(perp[0]) & np.isfinite(perp[1]), good, True)
+    good = perps[0] & perps[1] & (overlap >= -tol_px)
+    if contain is not None:
+        ref_edge = np.where(a_ref, A.edge[ii], B.edge[jj])
+        margin = 2 * tol_px + 3 * p.sigma_centroid_px + 2.0
+        inside = (lo >= -half - margin) & (hi <= half + margin)
+        good &= ~contain[k] | ref_edge | inside
+    finite = np.isfinite(ax0) & np.isfinite(ax1) & np.isfinite(ay0) & np.isfinite(ay1)
+    ok[k] = np.where(finite, good, True)
     return ok
-

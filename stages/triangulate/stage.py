@@ -47,10 +47,17 @@ class TriangulateConfig:
     min_length_ratio: float = param(0.4, "shortest/longest streak length, unless one is cut by "
                                          "the image edge")
     min_axis_length_px: float = param(6.0, "shorter blobs have no elongation axis (point match)")
-    sigma_axis_px: float = param(0.1, "1-sigma position of a streak's axis across it [px]")
-    sigma_centroid_px: float = param(1.0, "1-sigma centroid position along a streak [px]")
+    sigma_axis_px: float = param(0.1, "1-sigma position of a streak's axis across it [px], "
+                                      "when blob_uncertainty is off")
+    blob_uncertainty: bool = param(True, "each blob's own centroid and axis uncertainty from "
+                                         "its pixel count, width and length (instead of "
+                                         "sigma_axis_px)")
+    sigma_centroid_px: float = param(0.45, "1-sigma centroid position along a streak [px]")
+    partial_ratio: float = param(0.8, "a couple whose shorter streak is under this fraction "
+                                      "of the longer (or cut by the image edge) is matched "
+                                      "as a part of a streak, in whichever direction holds")
     sigma_point_px: float = param(0.7, "1-sigma position of a point-like blob [px]")
-    sigma_cal_floor_px: float = param(0.05, "least pointing uncertainty of a calibration [px]")
+    sigma_cal_floor_px: float = param(0.01, "least pointing uncertainty of a calibration [px]")
     symmetric_k: float = param(5.0, "left-right and right-left ranges agree within k sigma")
     symmetric_floor_km: float = param(5.0, "... plus this [km]")
     refine: bool = param(False, "refine triangulated points on the reprojection error")
@@ -112,7 +119,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "5"
+    version = "6"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
@@ -154,6 +161,7 @@ class TriangulateStage(Stage):
             min_axis_length_px=c.min_axis_length_px, sigma_axis_px=c.sigma_axis_px,
             sigma_centroid_px=c.sigma_centroid_px, sigma_point_px=c.sigma_point_px,
             symmetric_k=c.symmetric_k, symmetric_floor_km=c.symmetric_floor_km,
+            partial_ratio=c.partial_ratio,
             refine=c.refine, exptime_s=exptime_s)
 
     def units(self, io) -> list[str]:
@@ -222,8 +230,10 @@ class TriangulateStage(Stage):
         if cand is None:
             return not_ranged("no candidates for this night (run the differencing stage)")
         mine = cand[cand.pair_id == unit]
-        left = Blobs.from_frame(mine[mine.side == "left"].sort_values("blob_id"), c.centroid)
-        right = Blobs.from_frame(mine[mine.side == "right"].sort_values("blob_id"), c.centroid)
+        left = Blobs.from_frame(mine[mine.side == "left"].sort_values("blob_id"), c.centroid,
+                               c.blob_uncertainty)
+        right = Blobs.from_frame(mine[mine.side == "right"].sort_values("blob_id"), c.centroid,
+                                c.blob_uncertainty)
         status.update(n_left=len(left), n_right=len(right))
         exptime = next((s.exptime_s for s in manifest.schedule if s.region == pair.region), 5.0)
         res = match_pair(left, right, cam_l, o_l, cam_r, o_r, self.match_params(exptime),
