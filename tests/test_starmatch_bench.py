@@ -32,7 +32,7 @@ pytestmark = pytest.mark.bench
 def paper_frames(tmp_path_factory):
     archive = Archive(tmp_path_factory.mktemp("bench-paper") / "archive")
     res = simulate_night(archive, get_scenario("paper").with_(max_pairs=4, offset_px_max=300.0),
-                         seed=3, workers=2)
+                         seed=3, workers=1)
     write_reference_stars(archive, res.night)
     frames = [read_raw_frame(archive.path("raw_frame", night=res.night, station="feleacu",
                                           frame=f"feleacu-{i:05d}")) for i in range(4)]
@@ -51,12 +51,19 @@ def _best_of(fn, n=3):
     return min(times), out
 
 
+def _jumped(R, dx_px, dy_px, focal_px):
+    """R of a camera whose mount slipped: the image content moves by about (dx, dy) px."""
+    w = np.array([-dy_px, dx_px, 0.0]) / focal_px  # small rotation about the camera's y, x
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    return (np.eye(3) + K + 0.5 * K @ K) @ R
+
+
 def test_bench_cold_warm_and_rotation_solve(paper_frames):
     frames, stars = paper_frames
     assert frames[0][0].shape == (1568, 2352)
     cold = []
     prior = None
-    warm = []
+    warm, jump, parts = [], [], []
     cache = SkyCache()  # as calibrate_run keeps one per run
     for image, header in frames:
         t, res = _best_of(lambda im=image, h=header: calibrate_frame(im, h, stars))
@@ -67,6 +74,14 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
                                 calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache))
             assert resw.row["mode"] == "warm"
             warm.append(tw)
+            parts.append(resw.timings)
+            # a mount slip of ~60 px: beyond the first warm window (24 px), within the second
+            slipped = FrameState(_jumped(prior.R, 48.0, -36.0, prior.focal_px), prior.focal_px,
+                                 prior.t_mid)
+            tj, resj = _best_of(lambda im=image, h=header, p=slipped:
+                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache))
+            assert resj.row["mode"] == "warm" and resj.row["status"] == "ok"
+            jump.append(tj)
         prior = FrameState(res.state.R, res.state.focal_px, res.state.t_mid)
     m = res.matches[res.matches.used]
     idx = np.searchsorted(stars.star_id, m.star_id.to_numpy())
@@ -74,10 +89,20 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
                              header.location)
     xy = m[["x_px", "y_px"]].to_numpy()
     t_solve, fit = _best_of(lambda: solve_rotation(u, xy, header.focal_px, 1175.5, 783.5), 20)
+    sig = np.full(len(xy), 0.03)
+    t_wsolve, _ = _best_of(lambda: solve_rotation(u, xy, header.focal_px, 1175.5, 783.5,
+                                                  sigma_px=sig), 20)
+    part = {k: 1e3 * np.median([p.get(k, 0.0) for p in parts]) for k in
+            ("prepare", "warm", "result")}
     print(f"\n[bench starmatch] 2352x1568, {len(stars)} reference stars, {len(m)} used: "
           f"cold {np.median(cold):.2f} s (max {max(cold):.2f}; target <= 2 s), "
           f"warm {1e3 * np.median(warm):.0f} ms (max {1e3 * max(warm):.0f}; target <= 50 ms), "
-          f"rotation solve {1e3 * t_solve:.2f} ms (target <= 5 ms), rms {fit.rms_px:.3f} px")
+          f"warm after a 60 px mount slip {1e3 * np.median(jump):.0f} ms "
+          f"(max {1e3 * max(jump):.0f}), rotation solve {1e3 * t_solve:.2f} ms, weighted "
+          f"{1e3 * t_wsolve:.2f} ms (target <= 5 ms), rms {fit.rms_px:.3f} px")
+    print(f"[bench starmatch] warm frame, median parts: prepare (sky, noise, pyramid) "
+          f"{part['prepare']:.1f} ms, search + refinement + R {part['warm']:.1f} ms, "
+          f"result (WCS, tables) {part['result']:.1f} ms")
 
 
 def test_bench_sparse_against_fft_correlation():

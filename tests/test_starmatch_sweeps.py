@@ -116,7 +116,7 @@ def test_cold_start_over_twenty_seeds_of_varied_small_nights(tmp_path):
     stats = []
     for seed in range(20):
         archive = Archive(tmp_path / f"s{seed}")
-        res = simulate_night(archive, _variant(seed), seed=100 + seed, workers=2)
+        res = simulate_night(archive, _variant(seed), seed=100 + seed, workers=1)
         cal, wcs_err = _cold_everywhere(archive, res.night)
         stats.append(_summary(f"seed {100 + seed} variant {seed % 5}", archive, res.night, cal,
                               wcs_err))
@@ -131,7 +131,7 @@ def test_cold_start_on_full_size_frames_of_the_paper_night(tmp_path):
     for seed in (1, 2, 3):
         archive = Archive(tmp_path / f"p{seed}")
         sc = get_scenario("paper").with_(max_pairs=4, offset_px_max=300.0)
-        res = simulate_night(archive, sc, seed=seed, workers=2)
+        res = simulate_night(archive, sc, seed=seed, workers=1)
         cal, wcs_err = _cold_everywhere(archive, res.night)
         stats.append(_summary(f"paper seed {seed}", archive, res.night, cal, wcs_err))
     ok, eligible, wrong, cat = _report(stats)

@@ -432,6 +432,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         res.timings = timings
         return res
     hyp, v = found
+    tr = _time.perf_counter()
     row = _row(header, v, mode, npts, centre, W, H, t_mid, loc, sky)
     matches = pd.DataFrame({
         "frame_id": header.frame_id, "station": header.station,
@@ -442,6 +443,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         "peak_dnu": v.peak, "background_dnu": v.bg, "flag": v.flag.astype(str),
         "used": v.used}, columns=MATCH_COLUMNS)
     res = FrameResult(row, matches, FrameState(v.R, v.focal_px, t_mid))
+    timings["result"] = _time.perf_counter() - tr
     res.seconds = _time.perf_counter() - t0
     res.timings = timings
     return res

@@ -133,13 +133,14 @@ def windowed_centroid(image: np.ndarray, xy0: np.ndarray, background: np.ndarray
         p = np.maximum(_patches(image, cx, cy, half) - bg[:, None, None], 0.0)
         dx = cx[:, None] + off[None, :] - xy[:, :1]  # (N, 2h+1) along x
         dy = cy[:, None] + off[None, :] - xy[:, 1:]
-        wgt = np.exp(-(dy[:, :, None] ** 2 + dx[:, None, :] ** 2) / (2 * sigma_px ** 2)) * p
-        s = wgt.sum(axis=(1, 2))
+        # the Gaussian window is separable: sums over rows of (light x window along x)
+        gx, gy = np.exp(-dx ** 2 / (2 * sigma_px ** 2)), np.exp(-dy ** 2 / (2 * sigma_px ** 2))
+        pg = np.einsum("nyx,nx->ny", p, gx)
+        s = np.einsum("ny,ny->n", pg, gy)
         good = s > 0
-        step_x = np.where(good, (wgt * dx[:, None, :]).sum(axis=(1, 2)) / np.where(good, s, 1),
-                          0.0)
-        step_y = np.where(good, (wgt * dy[:, :, None]).sum(axis=(1, 2)) / np.where(good, s, 1),
-                          0.0)
+        den = np.where(good, s, 1.0)
+        step_x = np.where(good, np.einsum("nyx,nx,ny->n", p, gx * dx, gy) / den, 0.0)
+        step_y = np.where(good, np.einsum("ny,ny->n", pg, gy * dy) / den, 0.0)
         step = np.clip(gain * np.stack([step_x, step_y], axis=-1), -1.5, 1.5)
         xy += step
         if np.max(np.abs(step), initial=0.0) < 1e-3:

@@ -123,8 +123,10 @@ def _log_contrast(g: np.ndarray) -> np.ndarray:
     """``L = log(max(g, b) / b)``, b the sky: the median of a grid of about 100 x 100 pixels
     (its error, ~1 % of the sky noise, is far under what moves the search)."""
     b = float(np.median(g[:: max(1, g.shape[0] // 100), :: max(1, g.shape[1] // 100)]))
-    b = max(b, 1e-3 * max(float(g.max()), 1e-12), 1e-12)
-    return cv2.log(np.maximum(g, np.float32(b)) * np.float32(1.0 / b))
+    b = max(b, 1e-3 * max(float(cv2.minMaxLoc(g)[1]), 1e-12), 1e-12)
+    out = np.maximum(g, np.float32(b))
+    out *= np.float32(1.0 / b)
+    return cv2.log(out, dst=out)
 
 
 def _level_xy(xy: np.ndarray, k: int) -> np.ndarray:
