@@ -359,7 +359,9 @@ def run_products(archive: Archive, night: str, *, report: bool = True) -> None:
 
 def _has_candidates(archive: Archive, night: str, truth: pd.DataFrame) -> np.ndarray:
     """Per truth row: does each side have a candidate within 5 px of the true streak?"""
-    cand = read_table("candidates", archive.path("candidates", night=night)).to_pandas()
+    name = ("candidates_final" if archive.path("candidates_final", night=night).exists()
+            else "candidates")  # after the rematch stage's retries, when it ran
+    cand = read_table(name, archive.path(name, night=night)).to_pandas()
     by_pair = {k: g for k, g in cand.groupby("pair_id")}
     out = []
     for t in truth.itertuples(index=False):

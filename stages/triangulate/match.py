@@ -80,10 +80,11 @@ class MatchParams:
     sigma_centroid_px: float = 0.45
     sigma_point_px: float = 0.7
     partial_ratio: float = 0.8
+    width_excess: float = 1.25
     max_overlay_px: float = 1.0
     max_point_offset_sigmas: float = 3.0
     max_brightness_ratio: float = 3.0
-    max_sigma_range_frac: float = 0.05
+    max_sigma_range_frac: float = 0.0125
     symmetric_k: float = 5.0
     symmetric_floor_km: float = 5.0
     refine: bool = False
@@ -216,8 +217,15 @@ class _Directional:
         perp_a_blob, perp_b_blob = A.perp(p), B.perp(p)
         s_fin = np.nan_to_num(s, nan=0.0, posinf=0.0, neginf=0.0)
         perp_b_at = np.hypot(perp_b_blob[None, :], s_fin * B.angle()[None, :])
-        perp_a = np.hypot(perp_a_blob, sig_cal_a)[:, None]
-        perp_b = np.hypot(perp_b_at, sig_cal_b)
+        # a blob much wider than its counterpart on the other side (the same object, the
+        # same exposure) has taken in other pixels (a star's residual, a hot pixel) that may
+        # pull its axis sideways: by up to a quarter of the excess width
+        (tdx, tdy), scale = _transfer_scale(A, cam_a, cam_b)  # A's axis in B's image
+        wa, wb = (A.width * np.nan_to_num(scale, nan=1.0))[:, None], B.width[None, :]
+        excess_a = np.maximum(wa - p.width_excess * wb, 0.0) / 4.0
+        excess_b = np.maximum(wb - p.width_excess * wa, 0.0) / 4.0
+        perp_a = np.sqrt(perp_a_blob[:, None] ** 2 + excess_a**2 + sig_cal_a**2)
+        perp_b = np.sqrt(perp_b_at**2 + excess_b**2 + sig_cal_b**2)
         # B's axis is what the match needs; a compact A (a short streak blurred round, a
         # saturated flare) still has its centroid on the track, and it is placed across the
         # track (the direction that B's axis gives) as well as its pixels allow
@@ -226,12 +234,6 @@ class _Directional:
             ax_a = np.where(axis_b, perp_a / sin_t, np.inf)
             ax_b = np.where(axis_b, perp_b / sin_t, np.inf)
         sigma_axis_disp = np.hypot(ax_a, ax_b)
-        # transferred geometry first (needed by the centroid sigma): A's axis in B's image
-        tx0, ty0, _ = cam_b.project(cam_a.unproject(A.x - A.ux, A.y - A.uy))
-        tx1, ty1, _ = cam_b.project(cam_a.unproject(A.x + A.ux, A.y + A.uy))
-        tdx, tdy = tx1 - tx0, ty1 - ty0
-        scale = np.hypot(tdx, tdy) / 2.0
-        tdx, tdy = tdx / (2.0 * scale), tdy / (2.0 * scale)
         la = (A.length * np.nan_to_num(scale, nan=1.0))[:, None]
         lb = B.length[None, :]
         # a centroid moves along the track when pixels are lost: by half the length for a
@@ -296,6 +298,16 @@ class _Directional:
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio_b = np.maximum(ba, bb) / np.minimum(ba, bb)
             self.bright_ok = ~(ratio_b > p.max_brightness_ratio)
+
+
+def _transfer_scale(A: Blobs, cam_a, cam_b):
+    """A's axis directions carried into B's image (unit vectors) and the px scale there."""
+    tx0, ty0, _ = cam_b.project(cam_a.unproject(A.x - A.ux, A.y - A.uy))
+    tx1, ty1, _ = cam_b.project(cam_a.unproject(A.x + A.ux, A.y + A.uy))
+    tdx, tdy = tx1 - tx0, ty1 - ty0
+    scale = np.hypot(tdx, tdy) / 2.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (tdx / (2.0 * scale), tdy / (2.0 * scale)), scale
 
 
 def _sigma_cal(value: float | None) -> float:

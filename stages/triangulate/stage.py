@@ -41,8 +41,12 @@ class TriangulateConfig:
     max_point_offset_sigmas: float = param(3.0, "a point-like blob's centroid lies within this "
                                                 "many position sigmas of the epipolar line")
     max_brightness_ratio: float = param(3.0, "brighter/fainter mean DNU of the two blobs")
-    max_sigma_range_frac: float = param(0.05, "detections whose range sigma exceeds this "
-                                              "fraction of the range are not kept")
+    max_sigma_range_frac: float = param(0.0125, "detections whose range sigma exceeds this "
+                                                "fraction of the range are not kept (the "
+                                                "paper's Molniya ranges err by 1.2-1.4 %)")
+    width_excess: float = param(1.25, "a blob wider than this many times its counterpart's "
+                                      "width may be pulled sideways by what it took in: a "
+                                      "quarter of the excess joins its position sigma")
     max_angle_diff_deg: float = param(20.0, "largest orientation difference of the two streaks")
     min_length_ratio: float = param(0.4, "shortest/longest streak length, unless one is cut by "
                                          "the image edge")
@@ -119,7 +123,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "6"
+    version = "7"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
@@ -161,7 +165,7 @@ class TriangulateStage(Stage):
             min_axis_length_px=c.min_axis_length_px, sigma_axis_px=c.sigma_axis_px,
             sigma_centroid_px=c.sigma_centroid_px, sigma_point_px=c.sigma_point_px,
             symmetric_k=c.symmetric_k, symmetric_floor_km=c.symmetric_floor_km,
-            partial_ratio=c.partial_ratio,
+            partial_ratio=c.partial_ratio, width_excess=c.width_excess,
             refine=c.refine, exptime_s=exptime_s)
 
     def units(self, io) -> list[str]:
