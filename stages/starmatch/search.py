@@ -91,6 +91,15 @@ class Pyramid:
         self.blur_px, self.blur_full_px = blur_px, blur_full_px
         self.levels: dict[int, np.ndarray] = {}
         self._means: dict[int, np.ndarray] = {}
+        self._padded: dict[int, np.ndarray] = {}
+
+    def padded(self, k: int, P: int) -> np.ndarray:
+        """Level k padded with at least P zeros on every side (kept: the searches of a frame
+        correlate the same levels many times)."""
+        have = self._padded.get(k)
+        if have is None or (have.shape[0] - self[k].shape[0]) // 2 < P:
+            have = self._padded[k] = _pad(self[k], max(P, 32))
+        return have
 
     def block_means(self, k: int) -> np.ndarray:
         """Means of the k x k blocks (before smoothing), made from those of the next finer
@@ -133,21 +142,31 @@ def _level_xy(xy: np.ndarray, k: int) -> np.ndarray:
     return (xy - (k - 1) / 2.0) / k
 
 
-def correlate_sparse(L: np.ndarray, pos: np.ndarray, w: int) -> np.ndarray:
+def _pad(L: np.ndarray, P: int) -> np.ndarray:
+    Lp = np.zeros((L.shape[0] + 2 * P, L.shape[1] + 2 * P), np.float32)
+    Lp[P:P + L.shape[0], P:P + L.shape[1]] = L
+    return Lp
+
+
+def correlate_sparse(L: np.ndarray, pos: np.ndarray, w: int,
+                     padded: np.ndarray | None = None) -> np.ndarray:
     """``C[a, j, i] = sum_n L[pos[a, n, 1] + j - w, pos[a, n, 0] + i - w]`` (0 off the image).
 
     ``pos`` (A, N, 2) integer (x, y) level positions. Returns (A, 2w+1, 2w+1) float32.
+    ``padded``: L already padded with ``2w + 1`` zeros on every side (or more: ``_pad``).
     """
     P = 2 * w + 1
-    H, W = L.shape
-    Lp = np.zeros((H + 2 * P, W + 2 * P), np.float32)
-    Lp[P:P + H, P:P + W] = L
+    Lp = _pad(L, P) if padded is None else padded
+    extra = (Lp.shape[0] - L.shape[0]) // 2 - P  # a wider padding than needed
+    if extra:
+        Lp = Lp[extra:Lp.shape[0] - extra, extra:Lp.shape[1] - extra]
     win = sliding_window_view(Lp, (2 * w + 1, 2 * w + 1))
     iy = np.clip(pos[..., 1] - w + P, 0, win.shape[0] - 1)
     ix = np.clip(pos[..., 0] - w + P, 0, win.shape[1] - 1)
     A, N = pos.shape[:2]
     out = np.empty((A, 2 * w + 1, 2 * w + 1), np.float32)
-    chunk = max(1, int(4_000_000 // max(N * (2 * w + 1) ** 2, 1)))
+    # chunks of angles whose gathered windows (~1 MB) stay in cache: 2x faster than 16 MB
+    chunk = max(1, int(250_000 // max(N * (2 * w + 1) ** 2, 1)))
     for a0 in range(0, A, chunk):
         out[a0:a0 + chunk] = win[iy[a0:a0 + chunk], ix[a0:a0 + chunk]].sum(axis=1)
     return out
@@ -177,7 +196,8 @@ def correlate_fft(L: np.ndarray, pos: np.ndarray, w: int) -> np.ndarray:
     return out
 
 
-def _correlate(L, pos, w, method):
+def _correlate(L, pos, w, method, padded=None):
+    """``padded``: a function giving L padded for the sparse gather (made only if used)."""
     if method == "auto":
         N = pos.shape[1]
         sparse_cost = N * (2 * w + 1) ** 2
@@ -185,7 +205,9 @@ def _correlate(L, pos, w, method):
         n = (L.shape[0] + 2 * P) * (L.shape[1] + 2 * P)
         # measured (tests/test_starmatch_bench.py): the gather wins below ~500 stars
         method = "sparse" if sparse_cost < 1.2 * n * np.log2(n) else "fft"
-    return (correlate_sparse if method == "sparse" else correlate_fft)(L, pos, w)
+    if method == "sparse":
+        return correlate_sparse(L, pos, w, padded() if padded else None)
+    return correlate_fft(L, pos, w)
 
 
 def _angles(half: float, step: float, alpha0: float) -> np.ndarray:
@@ -196,14 +218,14 @@ def _angles(half: float, step: float, alpha0: float) -> np.ndarray:
     return alpha0 + np.arange(-n, n + 1) * (half / max(n, 1))
 
 
-def _volume(L, k, q, centre, angles, d0, w, method):
-    """Scores (A, 2w+1, 2w+1) of angles x shifts d0 + k (i - w, j - w), and the integer
-    level positions used (A, N, 2)."""
+def _volume(pyr, k, q, centre, angles, d0, w, method):
+    """Scores (A, 2w+1, 2w+1) of angles x shifts d0 + k (i - w, j - w) at level k."""
+    L = pyr[k]
     c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
     x = c * q[:, 0] - s * q[:, 1] + centre[0] + d0[0]
     y = s * q[:, 0] + c * q[:, 1] + centre[1] + d0[1]
     pos = np.rint(np.stack([_level_xy(x, k), _level_xy(y, k)], axis=-1)).astype(np.int64)
-    return _correlate(L, pos, w, method)
+    return _correlate(L, pos, w, method, lambda: pyr.padded(k, 2 * w + 1))
 
 
 def _pick_peaks(vol, angles, max_peaks, min_sep_angle, min_sep_px):
@@ -278,7 +300,7 @@ def search(pyr: Pyramid, pts: np.ndarray, centre, space: SearchSpace, *,
         angles = _angles(space.angle_half_rad, step, space.alpha0)
         w = int(np.ceil(space.shift_px / k)) + 1
         d0 = np.array([space.dx0, space.dy0])
-        vol = _volume(pyr[k], k, q, centre, angles, d0, w, method)
+        vol = _volume(pyr, k, q, centre, angles, d0, w, method)
         sep = max(3, int(np.ceil(8.0 / k)))
         peaks = _pick_peaks(vol, angles, max_peaks, 3 * step, sep)
         for _, a, j, i in peaks:
@@ -288,7 +310,7 @@ def search(pyr: Pyramid, pts: np.ndarray, centre, space: SearchSpace, *,
                 step2 = step_level_px * k2 / r_eff
                 angles2 = _angles(2.0 * prev_step, step2, hyp_a)
                 w2 = int(np.ceil(1.5 * prev_k / k2)) + 1
-                vol2 = _volume(pyr[k2], k2, q, centre, angles2, hyp_d, w2, method)
+                vol2 = _volume(pyr, k2, q, centre, angles2, hyp_d, w2, method)
                 a2, j2, i2 = np.unravel_index(int(np.argmax(vol2)), vol2.shape)
                 hyp_a, hyp_d = angles2[a2], hyp_d + k2 * np.array([i2 - w2, j2 - w2])
                 prev_k, prev_step = k2, step2
