@@ -123,6 +123,16 @@ class LocalClusterExecutor(DaskExecutor):
             raise RuntimeError(f"the dask LocalCluster did not start: {self._error}") \
                 from self._error
 
+    @property
+    def ready(self) -> bool:
+        """Whether the cluster has started (work sent before waits for it)."""
+        return self.client is not None
+
+    def wait_ready(self) -> None:
+        """Start the cluster if needed and wait until every worker is up."""
+        self._ready()
+        self.client.wait_for_workers(self.workers)
+
     def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
         calls = list(calls)
         if not calls:

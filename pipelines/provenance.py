@@ -73,18 +73,38 @@ class _HashState:
 _STATES: dict[Path, _HashState] = {}
 
 
-def _state_for(root: Path, path: Path) -> tuple[_HashState, str] | None:
-    try:
-        rel = path.relative_to(root)
-    except ValueError:
+def _state_for(root: str | os.PathLike | None, path: str) -> tuple[_HashState, str] | None:
+    """The state file that holds ``path`` (absolute) under ``root``, and its key there."""
+    if root is None:
         return None
-    if len(rel.parts) < 2 or rel.parts[0].startswith("."):
+    base = os.path.abspath(root)
+    if not path.startswith(base + os.sep):
         return None
-    file = root / STATE_DIR / "hashes" / f"{rel.parts[0]}.json"
+    rel = path[len(base) + 1:].replace(os.sep, "/")
+    night = rel.split("/", 1)[0]
+    if night == rel or night.startswith("."):
+        return None
+    file = Path(base, STATE_DIR, "hashes", f"{night}.json")
     state = _STATES.get(file)
     if state is None:
         state = _STATES[file] = _HashState(file)
-    return state, rel.as_posix()
+    return state, rel
+
+
+def _lookup(key: tuple, root) -> str | None:
+    digest = _HASHES.get(key)
+    if digest is None:
+        with _LOCK:
+            found = _state_for(root, key[0])
+            if found is not None:
+                entry = found[0].entries.get(found[1])
+                if entry is not None and tuple(entry[:3]) == key[1:]:
+                    digest = _HASHES[key] = entry[3]
+    return digest
+
+
+def _key(path, st: os.stat_result) -> tuple:
+    return (os.path.abspath(path), st.st_ino, st.st_size, st.st_mtime_ns)
 
 
 def content_hash(path: Path, root: Path | None = None) -> str:
@@ -94,50 +114,29 @@ def content_hash(path: Path, root: Path | None = None) -> str:
     A night's stages all hash the same raw frames; the file's identity and time change with
     any rewrite (atomic writes replace the inode), so a remembered hash is never stale.
     """
-    path = Path(path).resolve()
     st = os.stat(path)
-    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
-    digest = _HASHES.get(key)
-    if digest is not None:
-        return digest
-    with _LOCK:
-        found = _state_for(Path(root).resolve(), path) if root is not None else None
-        if found is not None:
-            state, rel = found
-            entry = state.entries.get(rel)
-            if entry is not None and tuple(entry[:3]) == key[1:]:
-                _HASHES[key] = entry[3]
-                return entry[3]
-    digest = sha256_file(path)
-    remember(path, st, digest, root)
+    digest = _lookup(_key(path, st), root)
+    if digest is None:
+        digest = sha256_file(path)
+        remember(path, st, digest, root)
     return digest
 
 
 def remember(path: Path, st: os.stat_result, digest: str, root: Path | None = None) -> None:
     """Record a hash computed elsewhere (e.g. on a worker) for the file state ``st``."""
-    path = Path(path).resolve()
+    key = _key(path, st)
     with _LOCK:
-        _HASHES[(str(path), st.st_ino, st.st_size, st.st_mtime_ns)] = digest
-        found = _state_for(Path(root).resolve(), path) if root is not None else None
+        _HASHES[key] = digest
+        found = _state_for(root, key[0])
         if found is not None:
             state, rel = found
-            state.entries[rel] = (st.st_ino, st.st_size, st.st_mtime_ns, digest)
+            state.entries[rel] = key[1:] + (digest,)
             state.dirty = True
 
 
 def known_hash(path: Path, root: Path | None = None) -> bool:
     """Whether :func:`content_hash` would answer without reading the file."""
-    path = Path(path).resolve()
-    st = os.stat(path)
-    if (str(path), st.st_ino, st.st_size, st.st_mtime_ns) in _HASHES:
-        return True
-    with _LOCK:
-        found = _state_for(Path(root).resolve(), path) if root is not None else None
-        if found is None:
-            return False
-        entry = found[0].entries.get(found[1])
-        return entry is not None and tuple(entry[:3]) == (st.st_ino, st.st_size,
-                                                          st.st_mtime_ns)
+    return _lookup(_key(path, os.stat(path)), root) is not None
 
 
 def flush_hash_state() -> None:

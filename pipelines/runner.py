@@ -60,6 +60,9 @@ class RunResult:
     outputs: list[DataRef] = field(default_factory=list)
     seconds: float = 0.0
     reason: str = ""
+    #: per unit run (not resumed): (unit, seconds on its worker, items it covered: frames or
+    #: pairs, see :meth:`Stage.unit_items`), in unit order
+    unit_times: list[tuple[str, float, int]] = field(default_factory=list)
 
 
 def _producers() -> dict[str, str]:
@@ -325,10 +328,12 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
     started = time.time()
     io = ArchiveIO(stage, archive, night, out=target)
     units = stage.units(io)
+    unit_times: list[tuple[str, float, int]] = []
     if units is None:
         stage.run_night(io)
     else:
-        _run_units(stage, io, units, params, inputs, executor or SerialExecutor(), progress)
+        unit_times = _run_units(stage, io, units, params, inputs, executor or SerialExecutor(),
+                                progress)
     written = sorted(set(io.written))
     if previous is not None and out is None:
         keep = {target.relative(r.path) for r in written}
@@ -349,7 +354,8 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
     prov.flush_hash_state()
     log.info("%s %s: ran in %.2f s, %d outputs", night, stage.name, finished - started,
              len(written))
-    return RunResult(stage.name, night, "ran", written, finished - started)
+    return RunResult(stage.name, night, "ran", written, finished - started,
+                     unit_times=unit_times)
 
 
 def _hash_files(paths: tuple[str, ...]) -> list[tuple[str, tuple, str]]:
@@ -367,8 +373,8 @@ def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor) -> No
     """Hash the inputs not hashed before on the cluster's workers, not one by one here: the
     first run of a night must read every frame once for provenance (~8 ms a frame)."""
     workers = getattr(executor, "workers", 1)
-    if executor is None or workers <= 1:
-        return
+    if executor is None or workers <= 1 or not getattr(executor, "ready", True):
+        return  # no cluster, or one still starting: hashing here overlaps its start
     try:
         refs = [r for rs in input_refs(stage, archive, night).values() for r in rs]
     except MissingInput:
@@ -420,9 +426,15 @@ def _run_unit(stage: Stage, root: str, night: str, unit: str) -> tuple[str, Any]
 
 
 def _run_batch(stage: Stage, root: str, night: str, units: tuple[str, ...]) -> list:
-    """Several units in one task: a task costs the scheduler ~10 ms, as much as a small unit."""
+    """Several units in one task: a task costs the scheduler ~10 ms, as much as a small unit.
+    Each comes back as (unit, result, seconds it took here)."""
     io = _ReadOnlyIO(stage, Archive(root), night)
-    return [(unit, stage.run_unit(io, unit)) for unit in units]
+    out = []
+    for unit in units:
+        t0 = time.perf_counter()
+        result = stage.run_unit(io, unit)
+        out.append((unit, result, time.perf_counter() - t0))
+    return out
 
 
 def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
@@ -432,7 +444,7 @@ def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
 
 
 def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: list,
-               executor, progress) -> None:
+               executor, progress) -> list[tuple[str, float, int]]:
     """Run the units not yet done, keeping each result as a scratch part until the merge.
 
     Parts live under ``<night>/<stage>/_parts/<digest>/``, keyed by the stage version,
@@ -462,8 +474,10 @@ def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inpu
         progress(io.night, stage.name, len(done), len(units))
     calls = [(stage, str(io.archive.root), io.night, batch)
              for batch in _batches(todo, getattr(executor, "workers", 1))]
+    times: dict[str, tuple[float, int]] = {}
     for batch in executor.map_unordered(_run_batch, calls):
-        for unit, result in batch:
+        for unit, result, seconds in batch:
+            times[unit] = (seconds, stage.unit_items(unit, result))
             # Scratch: no fsync. A part lost to a power cut is recomputed; a torn one fails to
             # unpickle above and is recomputed too.
             with atomic_write(parts / f"{unit}.pkl", durable=False) as fh:
@@ -473,6 +487,7 @@ def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inpu
             progress(io.night, stage.name, len(done), len(units))
     stage.merge(io, [(u, done[u]) for u in units])
     shutil.rmtree(parts_root, ignore_errors=True)
+    return [(u, *times[u]) for u in units if u in times]
 
 
 def _iso(t: float) -> str:

@@ -179,6 +179,13 @@ class Stage:
         by default a DataFrame per output connection."""
         raise NotImplementedError
 
+    #: what one item of work is, for benchmarks: "pair" or "frame"
+    unit_kind: str = "pair"
+
+    def unit_items(self, unit: str, result: dict[str, Any]) -> int:
+        """How many items (:attr:`unit_kind`) a unit's result covers; one by default."""
+        return 1
+
     def merge(self, io: StageIO, results: list[tuple[str, dict[str, Any]]]) -> None:
         """Write the outputs from every unit's results (given sorted by unit).
 
