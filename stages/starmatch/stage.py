@@ -152,6 +152,12 @@ class CalibrateStage(Stage):
         self._plan_cache = (io.night, plan)
         return plan
 
+    unit_kind = "frame"
+
+    def unit_items(self, unit, result) -> int:
+        """A unit is a run of frames: one calibrations row each."""
+        return max(len(result["calibrations"]), 1)
+
     def units(self, io):
         runs, invalid = self._plan(io)
         return sorted(runs) + ([_INVALID_UNIT] if invalid else [])
