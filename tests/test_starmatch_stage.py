@@ -247,3 +247,21 @@ def test_the_papers_eq14_solver_is_an_option_whose_r_does_not_verify(night):
     image, header = _frame(archive, n, "feleacu-00003")
     res = calibrate_frame(image, header, _stars(archive, n), MatchSettings(solver="eq14"))
     assert res.row["status"] == "no match" and np.isnan(res.row["r11"])
+
+
+def test_psf_centroids_weighed_by_their_sigma_bring_r_closer_to_the_truth(night):
+    # the paper's refinement (7 x 7, pixels within 5 % of the maximum) and equal weights,
+    # against the default: PSF-fit centroids, each star weighed by 1/sigma^2 in the solve
+    archive, n, cal, _ = night
+    stars = _stars(archive, n)
+    rows = {"paper": [], "default": []}
+    for frame_id in cal.frame_id:
+        image, header = _frame(archive, n, frame_id)
+        for label, s in (("paper", MatchSettings(centroid="paper", weighted=False)),
+                         ("default", MatchSettings())):
+            res = calibrate_frame(image, header, stars, s)
+            assert res.row["status"] == "ok"
+            rows[label].append(res.row)
+    angle = {k: compare_with_truth(archive, n, pd.DataFrame(v)).angle_arcsec.median()
+             for k, v in rows.items()}
+    assert angle["default"] < 0.5 * angle["paper"]
