@@ -148,8 +148,10 @@ def predict_pairs(tles: list[Tle], pairs: list[PairCameras], o_l, o_r, *,
             if not near_any.any():
                 continue
             s = near_any
-            out.append(pd.DataFrame({
-                "pair_id": p.pair_id, "t_mid": p.t_mid, "object_id": ids[kk[s]],
+            n = int(s.sum())
+            out.append({
+                "pair_id": np.full(n, p.pair_id, dtype=object),
+                "t_mid": np.full(n, p.t_mid.value, dtype=np.int64), "object_id": ids[kk[s]],
                 "name": names[kk[s]], "orbit_class": classes[kk[s]],
                 "x_ecef_km": Xk[s, 0], "y_ecef_km": Xk[s, 1], "z_ecef_km": Xk[s, 2],
                 "x_ecef_lt_km": X_lt[s, 0], "y_ecef_lt_km": X_lt[s, 1],
@@ -160,10 +162,14 @@ def predict_pairs(tles: list[Tle], pairs: list[PairCameras], o_l, o_r, *,
                 "x_left_px": pix["left"][0][s], "y_left_px": pix["left"][1][s],
                 "x_right_px": pix["right"][0][s], "y_right_px": pix["right"][1][s],
                 "in_left": pix["left"][2][s], "in_right": pix["right"][2][s],
-                "pointing_left": p.pointing_left, "pointing_right": p.pointing_right}))
+                "pointing_left": np.full(n, p.pointing_left, dtype=object),
+                "pointing_right": np.full(n, p.pointing_right, dtype=object)})
     if not out:
         return pd.DataFrame(columns=cols)
-    return pd.concat(out, ignore_index=True)[cols]
+    # one table from the pairs' columns (a DataFrame per pair cost 4 ms each)
+    table = pd.DataFrame({c: np.concatenate([o[c] for o in out]) for c in out[0]})
+    table["t_mid"] = pd.to_datetime(table["t_mid"], unit="ns", utc=True)
+    return table[cols]
 
 
 def _camera(row, width, height) -> Camera:
@@ -206,10 +212,14 @@ class PredictStage(Stage):
         st_l, st_r = manifest.left, manifest.right
         o_l = Station(st_l.id, st_l.lat_deg, st_l.lon_deg, st_l.height_m).itrs_km
         o_r = Station(st_r.id, st_r.lat_deg, st_r.lon_deg, st_r.height_m).itrs_km
-        ok = {}
+        ok, rows = {}, {}
         if cals is not None:
             good = cals[cals.status == "ok"].sort_values("t_mid")
             ok = {sid: g for sid, g in good.groupby("station")}
+            # first row of each (station, frame): a look-up per pair, not a scan of the night
+            rows = {(sid, fid): r for sid, g in ok.items()
+                    for fid, r in g.drop_duplicates("frame_id").set_index("frame_id",
+                                                                         drop=False).iterrows()}
 
         def camera(frame, station, region, t):
             if cals is None:
@@ -217,10 +227,10 @@ class PredictStage(Stage):
             g = ok.get(station.id)
             if g is None or g.empty:
                 return None, "none"
-            mine = g[g.frame_id == frame]
             w, h = station.camera.width_px, station.camera.height_px
-            if len(mine):
-                return _camera(mine.iloc[0], w, h), "calibrated"
+            mine = rows.get((station.id, frame))
+            if mine is not None:
+                return _camera(mine, w, h), "calibrated"
             same = g[g.region == region] if region is not None else g
             if same.empty:
                 return None, "none"
