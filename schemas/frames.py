@@ -202,8 +202,97 @@ def _open(path: str | os.PathLike):
         raise FrameError(path, f"not a readable FITS file: {exc}") from None
 
 
+_INT = re.compile(r"[+-]?\d+\Z")
+_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([EeDd][+-]?\d+)?\Z")
+
+
+def _card_value(text: str):
+    """The value of a card's value field (after ``= ``), or raise ValueError for anything
+    but a plain string, logical, integer or real (astropy then reads the file)."""
+    field = text.lstrip(" ")
+    if field.startswith("'"):
+        i = 1
+        while True:
+            j = field.find("'", i)
+            if j < 0:
+                raise ValueError("unterminated string")
+            if field[j + 1:j + 2] == "'":
+                i = j + 2
+                continue
+            rest = field[j + 1:].strip(" ")
+            if rest and not rest.startswith("/"):
+                raise ValueError("text after a string")
+            return field[1:j].replace("''", "'").rstrip(" ")
+    token = field.split("/", 1)[0].strip(" ")
+    if token in ("T", "F"):
+        return token == "T"
+    if _INT.match(token):
+        return int(token)
+    if _FLOAT.match(token):
+        return float(token.replace("D", "E").replace("d", "e"))
+    raise ValueError(f"value {token!r}")
+
+
+def _plain_header(path: str | os.PathLike) -> dict | None:
+    """The primary header's values of an uncompressed frame, read without astropy (~50 times
+    faster; every stage that plans a night reads every header). None for anything else: a
+    tile-compressed frame, long-string (CONTINUE) or HIERARCH cards, a value that is not a
+    plain string, logical or number; :func:`read_raw_header` then asks astropy."""
+    values: dict = {}
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        blocks = 0
+        while True:
+            block = fh.read(2880)
+            if len(block) < 2880:
+                return None
+            blocks += 1
+            try:
+                text = block.decode("ascii")
+            except UnicodeDecodeError:
+                return None
+            for k in range(0, 2880, 80):
+                card = text[k:k + 80]
+                key = card[:8].rstrip(" ")
+                if key == "END":
+                    break
+                if key in ("CONTINUE", "HIERARCH"):
+                    return None
+                if card[8:10] != "= ":
+                    continue  # COMMENT, HISTORY, blank
+                try:
+                    value = _card_value(card[10:])
+                except ValueError:
+                    return None
+                values.setdefault(key, value)
+            else:
+                if blocks > 64:
+                    return None
+                continue
+            break
+    if values.get("SIMPLE") is not True or values.get("NAXIS") != 2:
+        return None
+    try:
+        need = (blocks * 2880 + abs(int(values["BITPIX"])) // 8 * int(values["NAXIS1"])
+                * int(values["NAXIS2"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+    if size < need:
+        raise FrameError(path, f"truncated: the file has {size} bytes, its header announces "
+                               f"{need}")
+    return values
+
+
 def read_raw_header(path: str | os.PathLike) -> FrameHeader:
     """Parse and validate only the header of a raw frame (plain or tile-compressed)."""
+    try:
+        values = _plain_header(path)
+    except FileNotFoundError:
+        raise FrameError(path, "file not found") from None
+    except (IsADirectoryError, PermissionError) as exc:
+        raise FrameError(path, f"not a readable FITS file: {exc}") from None
+    if values is not None:
+        return parse_header(values, path)
     with _open(path) as hdul:
         return parse_header(_image_hdu(hdul, path).header, path)
 

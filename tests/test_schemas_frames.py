@@ -7,6 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 from astropy.io import fits
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from schemas import REQUIRED_KEYWORDS, FrameError, read_raw_frame, read_raw_header, write_raw_frame
 
@@ -133,3 +135,41 @@ def test_a_truncated_frame_is_refused_even_by_the_header_reader(tmp_path, frame_
         read_raw_header(path)
     with pytest.raises(FrameError, match=r"f\.fits"):
         read_raw_frame(path)
+
+
+_TEXT = st.text(st.characters(min_codepoint=32, max_codepoint=126), max_size=40)
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(instrume=_TEXT, telescop=_TEXT, ra=st.floats(0, 359.999), focal=st.floats(1.0, 1e6),
+       unc=st.floats(0, 10), extra=st.one_of(st.integers(-10**12, 10**12), st.booleans(),
+                                              st.floats(allow_nan=False, allow_infinity=False),
+                                              _TEXT))
+def test_the_fast_header_reader_agrees_with_astropy(tmp_path, frame_header, small_image,
+                                                     instrume, telescop, ra, focal, unc,
+                                                     extra):
+    from schemas.frames import _plain_header, parse_header
+
+    h = dataclasses.replace(frame_header, instrume=instrume, telescop=telescop, ra_deg=ra,
+                            focal_px=focal, time_unc_s=unc)
+    cards = fits.Header()
+    cards["EXTRAKEY"] = extra
+    cards["COMMENT"] = "a comment card / with a slash"
+    path = write_raw_frame(tmp_path / "f.fits", small_image, h, extra=cards)
+    fast = _plain_header(path)
+    assert fast is not None
+    with fits.open(path) as hdul:
+        slow = hdul[0].header
+        assert fast["EXTRAKEY"] == slow["EXTRAKEY"]
+        assert type(fast["EXTRAKEY"]) is type(slow["EXTRAKEY"])
+        assert parse_header(fast, path) == parse_header(slow, path)
+
+
+def test_a_long_string_card_is_read_by_astropy_the_same(tmp_path, frame_header, small_image):
+    from schemas.frames import _plain_header
+
+    long = dataclasses.replace(frame_header, telescop=("a telescope " * 12).strip())  # CONTINUE
+    path = write_raw_frame(tmp_path / "f.fits", small_image, long)
+    assert _plain_header(path) is None
+    assert read_raw_header(path) == long
