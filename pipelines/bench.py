@@ -96,10 +96,13 @@ def _peak_rss_mib() -> float:
 
 
 def _child(root: str, night: str, workers: int) -> dict:
+    import cv2
+
     from pipelines.executors import make_executor
     from pipelines.night import run_nights
     from schemas import Archive
 
+    cv2.setNumThreads(1)  # as in every worker (pipelines.worker_preload): one core each
     executor = make_executor(workers, start_now=True)
     t0 = time.perf_counter()
     if workers > 1:
@@ -128,8 +131,12 @@ def _measure(source: Path, night: str, workers: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="skyrange-bench-") as tmp:
         dest = Path(tmp) / "archive"
         shutil.copytree(source / night, dest / night)
+        # one thread per process (OpenCV, BLAS): "per core" means one core, and each worker
+        # of the cluster is given one
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+               "MKL_NUM_THREADS": "1"}
         out = subprocess.run([sys.executable, "-m", "pipelines.bench", "--child", str(dest),
-                              night, str(workers)], capture_output=True, text=True)
+                              night, str(workers)], capture_output=True, text=True, env=env)
         if out.returncode != 0:
             raise RuntimeError(f"benchmark run with {workers} workers failed:\n{out.stderr}")
         run = json.loads(out.stdout.strip().splitlines()[-1])
