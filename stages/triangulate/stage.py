@@ -41,7 +41,7 @@ class TriangulateConfig:
     max_point_offset_sigmas: float = param(3.0, "a point-like blob's centroid lies within this "
                                                 "many position sigmas of the epipolar line")
     max_brightness_ratio: float = param(3.0, "brighter/fainter mean DNU of the two blobs")
-    max_sigma_range_frac: float = param(0.0125, "detections whose range sigma exceeds this "
+    max_sigma_range_frac: float = param(0.02, "detections whose range sigma exceeds this "
                                                 "fraction of the range are not kept (the "
                                                 "paper's Molniya ranges err by 1.2-1.4 %)")
     width_excess: float = param(1.25, "a blob wider than this many times its counterpart's "
@@ -114,6 +114,22 @@ def _table(io, connection: str) -> pd.DataFrame | None:
     return _CACHE[key]
 
 
+_GROUPS: dict[tuple, tuple] = {}
+
+
+def _rows(io, connection: str, column: str, value) -> pd.DataFrame:
+    """The rows of the night's table (:func:`_table`) with ``column == value``, in table
+    order: grouped once per table, so a unit costs a look-up, not a scan of the night."""
+    df = _table(io, connection)
+    key = (id(df), column)
+    hit = _GROUPS.get(key)
+    if hit is None or hit[0] is not df:
+        if len(_GROUPS) > 16:
+            _GROUPS.clear()
+        hit = _GROUPS[key] = (df, dict(tuple(df.groupby(column, sort=False))), df.iloc[:0])
+    return hit[1].get(value, hit[2])
+
+
 def _empty(artifact: str) -> pd.DataFrame:
     return pd.DataFrame(columns=get_artifact(artifact).schema.names)
 
@@ -175,8 +191,7 @@ class TriangulateStage(Stage):
     def run_unit(self, io, unit: str) -> dict[str, Any]:
         c = self.config
         manifest = io.manifest
-        pairs = _table(io, "pairs")
-        pair = pairs[pairs.pair_id == unit].iloc[0]
+        pair = _rows(io, "pairs", "pair_id", unit).iloc[0]
         status = {"pair_id": unit, "region": pair.region, "t_mid": pair.t_mid,
                   "left_frame": pair.left_frame, "right_frame": pair.right_frame,
                   "status": "ok", "reason": None, "n_left": 0, "n_right": 0, "n_matches": 0,
@@ -197,7 +212,8 @@ class TriangulateStage(Stage):
         sides = {}
         for side, frame, st in (("left", pair.left_frame, manifest.left),
                                 ("right", pair.right_frame, manifest.right)):
-            rows = cals[(cals.frame_id == frame) & (cals.station == st.id)]
+            rows = _rows(io, "calibrations", "frame_id", frame)
+            rows = rows[rows.station == st.id]
             if rows.empty:
                 return not_ranged(f"no calibration of the {side} frame {frame}")
             row = rows.iloc[0]
@@ -222,7 +238,7 @@ class TriangulateStage(Stage):
         status.update(sigma_cal_left_px=sig_l, sigma_cal_right_px=sig_r)
         diff = _table(io, "difference_pairs")
         if diff is not None:
-            d = diff[diff.pair_id == unit]
+            d = _rows(io, "difference_pairs", "pair_id", unit)
             if len(d) and d.iloc[0].status != "ok":
                 why = d.iloc[0].reason
                 return not_ranged(f"differencing failed ({d.iloc[0].status}"
@@ -233,7 +249,7 @@ class TriangulateStage(Stage):
         cand = _table(io, "candidates")
         if cand is None:
             return not_ranged("no candidates for this night (run the differencing stage)")
-        mine = cand[cand.pair_id == unit]
+        mine = _rows(io, "candidates", "pair_id", unit)
         left = Blobs.from_frame(mine[mine.side == "left"].sort_values("blob_id"), c.centroid,
                                c.blob_uncertainty)
         right = Blobs.from_frame(mine[mine.side == "right"].sort_values("blob_id"), c.centroid,
@@ -249,7 +265,7 @@ class TriangulateStage(Stage):
         dr, de = dl.copy(), dl.copy()
         preds = _table(io, "predictions")
         if preds is not None and len(det):
-            pp = preds[preds.pair_id == unit]
+            pp = _rows(io, "predictions", "pair_id", unit)
             got = identify(res.x_left[det], res.y_left[det], res.x_right[det],
                            res.y_right[det], res.range_left_km[det], res.sigma_range_km[det],
                            pp, cam_l.focal_px, cam_r.focal_px,
