@@ -42,13 +42,25 @@ def paper_frames(tmp_path_factory):
     return frames, stars
 
 
-def _best_of(fn, n=3):
-    times, out = [], None
+CPU: dict[str, list[float]] = {}  # CPU seconds of the timed calls, by label
+
+
+def _best_of(fn, n=3, label=None):
+    """Best wall time of n calls (and the result); with ``label``, the best CPU time too
+    (process_time: what the frame costs whatever else the machine is running)."""
+    times, cpu, out = [], [], None
     for _ in range(n):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    if label:
+        CPU.setdefault(label, []).append(min(cpu))
     return min(times), out
+
+
+def _cpu_ms(label):
+    return 1e3 * float(np.median(CPU[label]))
 
 
 def _jumped(R, dx_px, dy_px, focal_px):
@@ -66,12 +78,13 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
     warm, jump, parts = [], [], []
     cache = SkyCache()  # as calibrate_run keeps one per run
     for image, header in frames:
-        t, res = _best_of(lambda im=image, h=header: calibrate_frame(im, h, stars))
+        t, res = _best_of(lambda im=image, h=header: calibrate_frame(im, h, stars), label="cold")
         cold.append(t)
         assert res.row["status"] == "ok"
         if prior is not None:
             tw, resw = _best_of(lambda im=image, h=header, p=prior:
-                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache))
+                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache),
+                                label="warm")
             assert resw.row["mode"] == "warm"
             warm.append(tw)
             parts.append(resw.timings)
@@ -79,7 +92,8 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
             slipped = FrameState(_jumped(prior.R, 48.0, -36.0, prior.focal_px), prior.focal_px,
                                  prior.t_mid)
             tj, resj = _best_of(lambda im=image, h=header, p=slipped:
-                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache))
+                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache),
+                                label="jump")
             assert resj.row["mode"] == "warm" and resj.row["status"] == "ok"
             jump.append(tj)
         prior = FrameState(res.state.R, res.state.focal_px, res.state.t_mid)
@@ -100,6 +114,8 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
           f"warm after a 60 px mount slip {1e3 * np.median(jump):.0f} ms "
           f"(max {1e3 * max(jump):.0f}), rotation solve {1e3 * t_solve:.2f} ms, weighted "
           f"{1e3 * t_wsolve:.2f} ms (target <= 5 ms), rms {fit.rms_px:.3f} px")
+    print(f"[bench starmatch] CPU time (median of the best of 3): cold {_cpu_ms('cold'):.0f} ms, "
+          f"warm {_cpu_ms('warm'):.0f} ms, warm after the slip {_cpu_ms('jump'):.0f} ms")
     print(f"[bench starmatch] warm frame, median parts: prepare (sky, noise, pyramid) "
           f"{part['prepare']:.1f} ms, search + refinement + R {part['warm']:.1f} ms, "
           f"result (WCS, tables) {part['result']:.1f} ms")
