@@ -201,6 +201,16 @@ def test_psf_fit_leaves_saturated_pixels_out():
     assert p[0, 2] == pytest.approx(20000.0, rel=0.1)  # the flux, from the wings
 
 
+def test_psf_fit_leaves_a_float_frames_nan_pixel_out():
+    rng = np.random.default_rng(23)
+    img = np.zeros((60, 60))
+    add_gaussian(img, 30.3, 29.6, 3000.0, 1.4)
+    img = (rng.poisson(img + 5.0) + 0.0).astype(np.float32)
+    img[31, 28] = np.nan
+    p, sigma, _ = psf_fit(img, np.array([[30.0, 30.0]]), np.array([5.0]), noise=2.4)
+    assert np.isfinite(sigma[0]) and np.hypot(p[0, 0] - 30.3, p[0, 1] - 29.6) < 0.1
+
+
 def test_a_saturated_plateau_across_the_refinement_window_is_not_an_edge():
     img = np.full((40, 40), 5.0)
     img[12:29, 19:22] = 255.0  # a bleed trail taller than the 7 x 7 window

@@ -84,7 +84,7 @@ def saturation_level(image: np.ndarray) -> float:
     image = np.asarray(image)
     if np.issubdtype(image.dtype, np.integer):
         return float(np.iinfo(image.dtype).max)
-    return float(np.max(image))
+    return float(np.nanmax(image))
 
 
 def _patches(image: np.ndarray, cx: np.ndarray, cy: np.ndarray, half: int):
@@ -206,7 +206,8 @@ def psf_fit(image: np.ndarray, xy0: np.ndarray, background: np.ndarray, *, noise
     xs, ys = cx[:, None] + off, cy[:, None] + off
     data = img[ys[:, :, None], xs[:, None, :]].astype(np.float64)
     limit = 0.98 * sat
-    mask = (data < limit).astype(np.float64)
+    mask = (data < limit).astype(np.float64)  # NaN (a float frame's bad pixel) is left out too
+    data = np.where(mask > 0, data, 0.0)
     b0 = np.asarray(background, float).reshape(-1)
     flux0 = np.maximum(((data - b0[:, None, None]) * mask).clip(0).sum(axis=(1, 2)), 1.0)
     p = np.stack([xy0[:, 0], xy0[:, 1], flux0, np.full(N, float(sigma0_px)), b0], axis=1)
