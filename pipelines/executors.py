@@ -102,9 +102,13 @@ class LocalClusterExecutor(DaskExecutor):
 
     def _start(self) -> None:
         try:
+            import dask
             from distributed import Client, LocalCluster
 
             log.info("starting a LocalCluster of %d workers", self.workers)
+            # the workers' statistical profiler samples every task thread 100 times a second:
+            # a few per cent of every unit, for a dashboard we do not start
+            dask.config.set({"distributed.worker.profile.enabled": False})
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                    processes=True, dashboard_address=None,
                                    memory_limit=self._memory_limit,
