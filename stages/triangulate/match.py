@@ -40,30 +40,43 @@ __all__ = ["Blobs", "MatchParams", "MatchResult", "blob_uncertainty", "match_pai
 _BIG = 1e9
 
 #: Scale factors of :func:`blob_uncertainty`, measured on the real chain (rendered paper
-#: night, seed 2: 298 candidate blobs of MEO and Molniya streaks against the simulator's true
-#: tracks; 68th percentile of |error| / (width / sqrt(12 n)) = 0.56, of |angle error| /
-#: (width / (length sqrt(n))) = 0.64; both rounded up for their heavier tails).
+#: nights, seeds 1 and 2: 635 candidate blobs of MEO and Molniya streaks against the
+#: simulator's true tracks). With these factors, |error| / sigma has its 68th / 95th
+#: percentiles at 0.89 / 1.9 across the axis and 0.88 / 1.85 in direction; blobs that touch
+#: the image edge (or the border of the other frame's coverage) err 1.3-1.6x more.
 PERP_FACTOR = 0.7
-ANGLE_FACTOR = 0.8
+ANGLE_FACTOR = 0.6
+EDGE_FACTOR = 1.6
 PERP_FLOOR_PX = 0.02
 
 
-def blob_uncertainty(n_px, width_px, length_px):
+def blob_uncertainty(n_px, width_px, length_px, edge=None):
     """Each blob's 1-sigma centroid position across its axis (px) and axis direction (rad).
 
-    The blob's n pixels spread over its width w across the axis (the perpendicular spread of a
-    bar of width w is w / sqrt(12)) and over its length L along it (L / sqrt(12)). Which edge
-    pixels pass the threshold is a matter of noise, so the perpendicular mean of the pixels
-    errs by about w / sqrt(12 n) and the fitted axis direction by about that over the lever
-    arm, w / (L sqrt(n)); a short, thin or faint blob (few pixels) is placed less well. The
-    scale factors (:data:`PERP_FACTOR`, :data:`ANGLE_FACTOR`) are measured against the
-    simulator's true tracks.
+    The blob's n pixels spread across its axis as a bar of width w (second moment
+    l2 = w^2 / 12) and along it over the streak blurred by the same profile (l1 = ((L - w)^2 +
+    w^2) / 12, L the detected length). Which edge pixels pass the threshold is a matter of
+    noise, so the pixels' perpendicular mean errs by about w / sqrt(12 n) and the principal
+    axis by sqrt(l1 l2 / n) / (l1 - l2) (the second-moment noise over the eigenvalue gap:
+    w / (L sqrt(n)) for a long streak, growing without bound as the blob turns round). A
+    short blob's centroid sits on that uncertain axis: up to sqrt(l1 / (l1 - l2)) more
+    across it, at most 1.5x (a round blob's centroid is placed as a point, whatever its
+    axis). A blob touching the edge (``edge``) has lost pixels on one side of its
+    outline: both are :data:`EDGE_FACTOR` larger. The scale factors are measured against
+    the simulator's true tracks.
     """
     n = np.maximum(np.asarray(n_px, float), 1.0)
     w = np.maximum(np.asarray(width_px, float), 1.0)
     L = np.maximum(np.asarray(length_px, float), 1.0)
-    perp = np.hypot(PERP_FACTOR * w / np.sqrt(12.0 * n), PERP_FLOOR_PX)
-    ang = ANGLE_FACTOR * w / (L * np.sqrt(n))
+    l2 = w**2 / 12.0
+    l1 = (np.maximum(L - w, 0.5) ** 2 + w**2) / 12.0
+    gap = l1 - l2
+    tilt = np.minimum(np.sqrt(l1 / gap), 1.5)  # a round blob's centroid errs as a point
+    perp = np.hypot(PERP_FACTOR * w / np.sqrt(12.0 * n) * tilt, PERP_FLOOR_PX)
+    ang = ANGLE_FACTOR * np.sqrt(l1 * l2 / n) / gap
+    if edge is not None:
+        k = np.where(np.asarray(edge, bool), EDGE_FACTOR, 1.0)
+        perp, ang = perp * k, ang * k
     return perp, np.minimum(ang, np.pi / 2)
 
 
@@ -84,7 +97,7 @@ class MatchParams:
     max_overlay_px: float = 1.0
     max_point_offset_sigmas: float = 3.0
     max_brightness_ratio: float = 3.0
-    max_sigma_range_frac: float = 0.0125
+    max_sigma_range_frac: float = 0.02
     symmetric_k: float = 5.0
     symmetric_floor_km: float = 5.0
     refine: bool = False
@@ -129,7 +142,8 @@ class Blobs:
         width = np.nan_to_num(df.width_px.to_numpy(float), nan=1.0)
         perp = ang = None
         if uncertainty:
-            perp, ang = blob_uncertainty(df.n_px.to_numpy(float), width, length)
+            perp, ang = blob_uncertainty(df.n_px.to_numpy(float), width, length,
+                                         df.touches_edge.to_numpy(bool))
         return cls(df.blob_id.to_numpy(np.int64), x, y, np.cos(a), np.sin(a),
                    df.x0_px.to_numpy(float), df.y0_px.to_numpy(float),
                    df.x1_px.to_numpy(float), df.y1_px.to_numpy(float), length, width,

@@ -42,8 +42,8 @@ class TriangulateConfig:
                                                 "many position sigmas of the epipolar line")
     max_brightness_ratio: float = param(3.0, "brighter/fainter mean DNU of the two blobs")
     max_sigma_range_frac: float = param(0.02, "detections whose range sigma exceeds this "
-                                                "fraction of the range are not kept (the "
-                                                "paper's Molniya ranges err by 1.2-1.4 %)")
+                                              "fraction of the range are not kept (800 km at "
+                                              "40,000 km: 1.5x the paper's Molniya MAE)")
     width_excess: float = param(1.25, "a blob wider than this many times its counterpart's "
                                       "width may be pulled sideways by what it took in: a "
                                       "quarter of the excess joins its position sigma")
@@ -139,7 +139,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "7"
+    version = "8"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
