@@ -40,9 +40,11 @@ __all__ = ["TARGETS", "run_bench", "format_bench", "cached_night"]
 PAPER_S_PER_PAIR = 10.0
 NIGHT_PAIRS = 1350  # a 3-hour night at the paper's cadence
 
-#: the issue's targets (s per item on one core unless said)
+#: the issues' targets (s per item on one core unless said): warm star matching per frame
+#: (issue 4), differencing per pair (issue 5). Issue 8's 5 ms is for correspondence and
+#: triangulation alone, without reading the pair's tables: its own bench prints it.
 TARGETS: dict[str, Any] = {
-    "stages": {"calibrate": 0.05, "difference": 0.06, "triangulate": 0.005},
+    "stages": {"calibrate": 0.05, "difference": 0.06},
     "end_to_end_s_per_pair": 0.25,
     "scaling_efficiency": 0.80,
     "night_minutes": 3.0,

@@ -438,9 +438,17 @@ def _run_batch(stage: Stage, root: str, night: str, units: tuple[str, ...]) -> l
 
 
 def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
-    """About eight tasks per worker (for balance); one unit per task without a cluster."""
-    size = 1 if workers <= 1 else max(1, len(units) // (8 * workers))
-    return [tuple(units[i:i + size]) for i in range(0, len(units), size)]
+    """Tasks of shrinking size (guided self-scheduling): each takes a quarter of what is left
+    per worker, so there are few tasks, yet the last ones are single units and the workers
+    finish together. One unit per task without a cluster."""
+    if workers <= 1:
+        return [(u,) for u in units]
+    out, i = [], 0
+    while i < len(units):
+        size = max(1, -(-(len(units) - i) // (4 * workers)))
+        out.append(tuple(units[i:i + size]))
+        i += size
+    return out
 
 
 def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: list,

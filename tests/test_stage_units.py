@@ -113,3 +113,15 @@ def test_temporary_files_of_a_killed_write_are_swept(many_lines):
     stale.write_bytes(b"half")
     run_stage(PartitionedToyStage(), many_lines, NIGHT)
     assert not stale.exists()
+
+
+def test_units_go_to_a_cluster_in_shrinking_batches_that_end_with_single_units():
+    from pipelines.runner import _batches
+
+    units = [f"u{i:03d}" for i in range(100)]
+    batches = _batches(units, workers=2)
+    assert [u for b in batches for u in b] == units
+    sizes = [len(b) for b in batches]
+    assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
+    assert len(batches) < len(units) / 3
+    assert _batches(units[:3], workers=1) == [("u000",), ("u001",), ("u002",)]
