@@ -378,3 +378,31 @@ def test_blob_uncertainty_matches_thresholded_noisy_streaks():
         m_ang = np.median([m[1] for m in model])
         assert 0.6 <= np.std(perp) / m_perp <= 1.4
         assert 0.6 <= np.std(angs) / m_ang <= 1.4
+
+
+def test_sigma_is_honest_under_calibration_error(paper_stereo_rig):
+    """Each image shifted as a whole by a pointing error of 0.2 px (1-sigma per axis, what
+    ``sigma_cal_*_px`` says): the range errors follow sigma (rms of error / sigma near 1)."""
+    rig = paper_stereo_rig
+    rng = np.random.default_rng(8)
+    X0 = rig["target"]
+    z = []
+    for _ in range(300):
+        X = X0 + rng.normal(0, 30.0, 3)
+        segs = _streak(rig, X, _rig_velocity(rig, rng.uniform(0, 180)))
+        blobs = []
+        for a, b in segs:
+            shift = rng.normal(0, 0.2, 2)
+            blob = _blobs([(np.asarray(a) + shift, np.asarray(b) + shift)])
+            blobs.append(dataclasses.replace(blob, sig_perp=np.array([0.02]),
+                                             sig_angle=np.array([1e-4])))
+        res = match_pair(blobs[0], blobs[1], rig["cam_l"], rig["o_l"], rig["cam_r"],
+                         rig["o_r"], sigma_cal_left_px=0.2, sigma_cal_right_px=0.2)
+        if len(res.detections):
+            k = res.detections[0]
+            z.append((res.range_left_km[k] - np.linalg.norm(X - rig["o_l"]))
+                     / res.sigma_range_km[k])
+    z = np.array(z)
+    assert len(z) >= 280
+    assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15
+    assert np.mean(np.abs(z) <= 2) >= 0.92

@@ -127,9 +127,10 @@ def _blob(pair_id, side, frame, bid, q0, q1, rng, edge, noise_px, brightness):
     # across the axis and in direction, the blob errs as much as its pixel count and width
     # say it does (stages.triangulate.blob_uncertainty; pinned on its own against thresholded
     # noisy streaks and on the real chain)
+    # (``noise_px`` scales the errors along the streak: lost or extra end pixels)
     sig_perp, sig_ang = blob_uncertainty(n_px, width, length)
-    perp = rng.normal(0, float(sig_perp) * k)
-    turn = rng.normal(0, float(sig_ang) * k)
+    perp = rng.normal(0, float(sig_perp))
+    turn = rng.normal(0, float(sig_ang))
     c0 = 0.5 * (q0 + q1)
     u2 = np.cos(turn) * u + np.sin(turn) * n
     q0 = c0 - 0.5 * length * u2 + perp * n + rng.normal(0, noise_px) * u2

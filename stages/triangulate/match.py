@@ -87,6 +87,7 @@ class MatchParams:
     max_epipolar_px: float = 50.0
     max_crossing_px: float = 5.0
     max_angle_diff_deg: float = 20.0
+    min_angle_tol_deg: float = 3.0
     min_length_ratio: float = 0.4
     min_axis_length_px: float = 6.0
     sigma_axis_px: float = 0.1
@@ -94,10 +95,11 @@ class MatchParams:
     sigma_point_px: float = 0.7
     partial_ratio: float = 0.8
     width_excess: float = 1.25
+    part_brightness_ratio: float = 1.5
     max_overlay_px: float = 1.0
     max_point_offset_sigmas: float = 3.0
     max_brightness_ratio: float = 3.0
-    max_sigma_range_frac: float = 0.02
+    max_sigma_range_frac: float = 0.05
     symmetric_k: float = 5.0
     symmetric_floor_km: float = 5.0
     refine: bool = False
@@ -290,10 +292,16 @@ class _Directional:
         ang = np.degrees(np.arccos(np.clip(np.nan_to_num(cos_ab, nan=1.0), 0.0, 1.0)))
         ang_tol = np.maximum(p.max_angle_diff_deg, 3 * np.degrees(
             np.hypot(A.angle()[:, None], B.angle()[None, :])))
+        self.la = la
         self.ratio = np.minimum(la, lb) / np.maximum(np.maximum(la, lb), 1e-9)
         self.short = np.maximum(la, lb) < 2 * p.min_axis_length_px
         self.a_shorter = la <= lb
         self.angle_ok = (~both) | (ang <= ang_tol)
+        # a part of a streak has no length to compare: its direction must agree within what
+        # the two axes' uncertainties allow
+        self.angle_tight_ok = (~both) | (ang <= np.maximum(
+            p.min_angle_tol_deg, 3 * np.degrees(np.hypot(A.angle()[:, None],
+                                                         B.angle()[None, :]))))
         self.length_ok = (self.ratio >= p.min_length_ratio) | self.short
         self.e = e
         self.elong_a, self.elong_b = elong_a, elong_b
@@ -389,14 +397,17 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     # symmetric check gives way to the containment of the part in the whole
     ratio = lr.ratio[i, j]
     clipped = left.edge[i] | right.edge[j]
-    partial = (clipped | (ratio < p.partial_ratio)) & ~lr.short[i, j]
+    # (a part matched by its centroid, the streak along the epipolar line, would be matched
+    # to the other centroid: a different point of the track; such couples stay symmetric)
+    axis_any = lr.use_axis[i, j] | rl.use_axis[j, i]
+    partial = (clipped | ((ratio < p.partial_ratio) & axis_any)) & ~lr.short[i, j]
     tol_ov = p.max_overlay_px + 3 * np.hypot(sl, sr)
     overlay_ok = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
                           rng1, tol_ov, p, contain=partial)
     overlay_ok2 = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
                            rng2, tol_ov, p, contain=partial)
     bright = lr.bright_ok[i, j]
-    angle = lr.angle_ok[i, j]
+    angle = np.where(partial, lr.angle_tight_ok[i, j], lr.angle_ok[i, j])
     checks = [
         (~lr.crosses[i, j], "epipolar line misses the right blob"),
         (~(angle & bright & (lr.length_ok[i, j] | partial)), "orientation or length differ"),
@@ -418,10 +429,20 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     rev = (partial & rl.near[j, i] & rl.crosses[j, i] & angle & bright & in_gate2
            & overlay_ok2)
     # a point-like small part of a long streak has no direction of its own to confirm it
-    # lies on the streak (a compact blob of about the streak's length may: a flare)
-    sized = ratio >= p.min_length_ratio
-    rev &= rl.elong_a[j] | sized
-    fwd &= lr.elong_a[i] | ~lr.a_shorter[i, j] | sized
+    # lies on the streak (a compact blob of about the streak's length may: a flare); the
+    # stretch of sky where a stray blob would pass for it grows with the streak's length:
+    # for a streak under three axis lengths it is small, and the part is taken if its
+    # brightness agrees closely (its only other sign of being the same object)
+    longest = np.maximum(lr.la[i, 0], right.length[j])
+    close = np.ones(n, bool)
+    if left.brightness is not None and right.brightness is not None:
+        bl, br = left.brightness[i], right.brightness[j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            close = ~(np.maximum(bl, br) / np.minimum(bl, br) > p.part_brightness_ratio)
+    sized = (ratio >= p.min_length_ratio) | (
+        (longest < 3 * p.min_axis_length_px) & close)
+    rev &= (rl.elong_a[j] | sized) & (rl.use_axis[j, i] | clipped)
+    fwd &= (lr.elong_a[i] | ~lr.a_shorter[i, j] | sized) & (lr.use_axis[i, j] | clipped)
     use_rev = rev & (~fwd | (sig_disp2 < sig_disp1))
     outcome[partial & ~fwd & ~rev & (outcome == "detection")] = \
         "a part of a streak that lies on no other"

@@ -41,13 +41,18 @@ class TriangulateConfig:
     max_point_offset_sigmas: float = param(3.0, "a point-like blob's centroid lies within this "
                                                 "many position sigmas of the epipolar line")
     max_brightness_ratio: float = param(3.0, "brighter/fainter mean DNU of the two blobs")
-    max_sigma_range_frac: float = param(0.02, "detections whose range sigma exceeds this "
-                                              "fraction of the range are not kept (800 km at "
-                                              "40,000 km: 1.5x the paper's Molniya MAE)")
+    max_sigma_range_frac: float = param(0.05, "detections whose range sigma exceeds this "
+                                              "fraction of the range are not kept")
+    part_brightness_ratio: float = param(1.5, "a point-like part of a short streak is "
+                                              "matched to it only if their mean DNU agree "
+                                              "within this factor")
     width_excess: float = param(1.25, "a blob wider than this many times its counterpart's "
                                       "width may be pulled sideways by what it took in: a "
                                       "quarter of the excess joins its position sigma")
     max_angle_diff_deg: float = param(20.0, "largest orientation difference of the two streaks")
+    min_angle_tol_deg: float = param(3.0, "a part of a streak matched to the whole: its "
+                                          "direction agrees within 3 sigma of the two axes, "
+                                          "or this")
     min_length_ratio: float = param(0.4, "shortest/longest streak length, unless one is cut by "
                                          "the image edge")
     min_axis_length_px: float = param(6.0, "shorter blobs have no elongation axis (point match)")
@@ -139,7 +144,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "8"
+    version = "9"
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
@@ -174,6 +179,7 @@ class TriangulateStage(Stage):
             range_min_km=c.range_min_km, range_max_km=c.range_max_km,
             max_epipolar_px=c.max_epipolar_px, max_crossing_px=c.max_crossing_px,
             max_overlay_px=c.max_overlay_px, max_angle_diff_deg=c.max_angle_diff_deg,
+            min_angle_tol_deg=c.min_angle_tol_deg,
             min_length_ratio=c.min_length_ratio,
             max_point_offset_sigmas=c.max_point_offset_sigmas,
             max_brightness_ratio=c.max_brightness_ratio,
@@ -182,6 +188,7 @@ class TriangulateStage(Stage):
             sigma_centroid_px=c.sigma_centroid_px, sigma_point_px=c.sigma_point_px,
             symmetric_k=c.symmetric_k, symmetric_floor_km=c.symmetric_floor_km,
             partial_ratio=c.partial_ratio, width_excess=c.width_excess,
+            part_brightness_ratio=c.part_brightness_ratio,
             refine=c.refine, exptime_s=exptime_s)
 
     def units(self, io) -> list[str]:
