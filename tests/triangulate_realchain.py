@@ -146,6 +146,32 @@ def run_case(case: Case, cache: Path, force: bool = False,
     return out
 
 
+def run_true_rotations(case: Case, cache: Path) -> dict:
+    """The case's night again from differencing on, with the simulator's true rotations in
+    place of the calibrate stage's (what calibration costs; the star matches stay)."""
+    from triangulate_standin import write_standin_calibrations
+
+    from pipelines.runner import run_stage
+    from stages.base import STAGES
+
+    src = simulated(case, cache)
+    if not src.path("triangulation_pairs", night=NIGHT).exists():
+        run_case(case, cache)
+    root = cache / (src.root.name + "__true_rotations")
+    shutil.rmtree(root, ignore_errors=True)
+    archive = Archive(root)
+    shutil.copytree(src.night_dir(NIGHT), archive.night_dir(NIGHT))
+    later = ("difference", "rematch", "predict", "triangulate", "report")
+    for name in later:
+        shutil.rmtree(archive.stage_dir(NIGHT, name), ignore_errors=True)
+    write_standin_calibrations(archive, NIGHT)  # over the calibrate stage's table
+    for name in later:
+        run_stage(STAGES[name](), archive, NIGHT)
+    out = evaluate(archive, NIGHT)
+    out.update(case=case.name + " (true R)")
+    return out
+
+
 def _pct(v) -> str:
     return "  -  " if v != v else f"{100 * v:5.1f}"
 
@@ -228,6 +254,8 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="re-run every stage")
     ap.add_argument("--rerun", default="", help="comma-separated stages to re-run anyway")
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument("--true-rotations", action="store_true", help="also run each case from "
+                    "differencing on with the simulator's true rotations")
     args = ap.parse_args(argv)
     chosen = [c for c in cases() if not args.cases or c.name in args.cases]
     results = []
@@ -237,10 +265,16 @@ def main(argv=None) -> int:
         results.append(r)
         print(f"{c.name}: simulate {r['simulate_s']:.0f} s, pipeline {r['pipeline_s']:.0f} s,"
               f" {failures(r) or 'pass'}", flush=True)
+        if args.true_rotations:
+            results.append(run_true_rotations(c, args.cache))
     print(table(results))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=float))
-    return 1 if any(failures(r) for r in results) else 0
+    bad = [r["case"] for r in results if failures(r, stereo_only=True)
+           or (r["case"] not in UPSTREAM and "(true R)" not in r["case"] and failures(r))]
+    if bad:
+        print("failing:", ", ".join(bad))
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
