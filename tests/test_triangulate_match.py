@@ -406,3 +406,24 @@ def test_sigma_is_honest_under_calibration_error(paper_stereo_rig):
     assert len(z) >= 280
     assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15
     assert np.mean(np.abs(z) <= 2) >= 0.92
+
+
+def test_a_blob_wider_than_its_counterpart_is_given_a_wider_sigma(paper_stereo_rig):
+    """A right blob that took in a neighbour's pixels (twice the left one's width) and was
+    pulled 0.4 px across its axis: the range moves, and sigma says it may."""
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    r0, r1 = np.asarray(r0), np.asarray(r1)
+    u = (r1 - r0) / np.linalg.norm(r1 - r0)
+    pull = 0.4 * np.array([-u[1], u[0]])
+    sharp = {"sig_perp": np.array([0.03]), "sig_angle": np.array([1e-4])}  # a long streak
+    left = dataclasses.replace(_blobs([(l0, l1)]), **sharp)
+    clean = dataclasses.replace(_blobs([(r0, r1)]), **sharp)
+    wide = dataclasses.replace(_blobs([(r0 + pull, r1 + pull)]), width=np.array([5.0]),
+                               **sharp)
+    res_clean = match_pair(left, clean, rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
+    res_wide = match_pair(left, wide, rig["cam_l"], rig["o_l"], rig["cam_r"], rig["o_r"])
+    err = abs(res_wide.range_left_km[0] - np.linalg.norm(X - rig["o_l"]))
+    assert err > 2 * res_clean.sigma_range_km[0]  # the pull matters at the clean sigma
+    assert err <= 2 * res_wide.sigma_range_km[0]

@@ -3,8 +3,11 @@ simulated night -> the whole night pipeline (pair, catalog, calibrate, differenc
 predict, triangulate, report) on one process -> detections against the simulator's truth.
 
 The paper night (seeds 1 and 2, real element sets) and eleven shortened or changed nights
-(tests/triangulate_realchain.py lists them; simulated nights are cached there). The table
-is printed by ``.venv/bin/python tests/triangulate_realchain.py``.
+(tests/triangulate_realchain.py lists them). Simulated nights are cached under
+``$SKYRANGE_REALCHAIN_CACHE`` (default /tmp/skyrange-realchain): the first run simulates
+them on one worker (about 35 min on a shared 2-core machine: two whole nights of 462 frames,
+eleven of 84), later runs only the pipeline (under a minute when the stages are current). The
+table is printed by ``.venv/bin/python tests/triangulate_realchain.py [--true-rotations]``.
 """
 
 from __future__ import annotations
