@@ -12,9 +12,37 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-__all__ = ["SerialExecutor", "DaskExecutor", "LocalClusterExecutor", "make_executor"]
+__all__ = ["SerialExecutor", "DaskExecutor", "LocalClusterExecutor", "make_executor",
+           "tune_worker_malloc"]
 
 log = logging.getLogger("skyrange.executor")
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
+_TUNED = False
+
+
+def tune_worker_malloc() -> bool:
+    """Undo dask's ``MALLOC_TRIM_THRESHOLD_`` in this process (once; glibc only).
+
+    A dask nanny starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also turns
+    off glibc's adaptive mmap threshold: every image-sized array is then mmapped, page-faulted
+    in and unmapped again, and our units took 50 % more CPU on a worker than in one process
+    (calibrate 11.0 s against 7.3 s for the 100-pair benchmark). Large thresholds (those the
+    adaptive rule reaches by itself) restore the one-process speed. Returns whether it tuned.
+    """
+    global _TUNED
+    if _TUNED or "MALLOC_TRIM_THRESHOLD_" not in os.environ:
+        return False
+    _TUNED = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        ok = (libc.mallopt(_M_MMAP_THRESHOLD, 32 * 1024 * 1024) == 1
+              and libc.mallopt(_M_TRIM_THRESHOLD, 64 * 1024 * 1024) == 1)
+    except (OSError, AttributeError):  # not glibc: nothing to undo
+        return False
+    return bool(ok)
 
 
 class SerialExecutor:
@@ -107,8 +135,10 @@ class LocalClusterExecutor(DaskExecutor):
 
             log.info("starting a LocalCluster of %d workers", self.workers)
             # the workers' statistical profiler samples every task thread 100 times a second:
-            # a few per cent of every unit, for a dashboard we do not start
-            dask.config.set({"distributed.worker.profile.enabled": False})
+            # a few per cent of every unit, for a dashboard we do not start; and no
+            # MALLOC_TRIM_THRESHOLD_ (see tune_worker_malloc)
+            dask.config.set({"distributed.worker.profile.enabled": False,
+                             "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None})
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                    processes=True, dashboard_address=None,
                                    memory_limit=self._memory_limit,

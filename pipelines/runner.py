@@ -40,7 +40,7 @@ from schemas.errors import ContractError
 from stages.base import STAGES, Stage, StageIO
 
 from . import provenance as prov
-from .executors import SerialExecutor
+from .executors import SerialExecutor, tune_worker_malloc
 
 __all__ = ["RunResult", "run_stage", "stage_order", "input_records", "ArchiveIO", "MissingInput",
            "StaleInput", "check_producers_current"]
@@ -428,6 +428,7 @@ def _run_unit(stage: Stage, root: str, night: str, unit: str) -> tuple[str, Any]
 def _run_batch(stage: Stage, root: str, night: str, units: tuple[str, ...]) -> list:
     """Several units in one task: a task costs the scheduler ~10 ms, as much as a small unit.
     Each comes back as (unit, result, seconds it took here)."""
+    tune_worker_malloc()  # a worker of someone else's dask cluster (`dask worker`)
     io = _ReadOnlyIO(stage, Archive(root), night)
     out = []
     for unit in units:

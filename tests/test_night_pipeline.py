@@ -152,3 +152,31 @@ def test_a_stage_run_alone_on_a_stale_input_is_flagged(small_night, tmp_path, ca
     with pytest.raises(StaleInput, match="input predictions is stale"):
         check_producers_current(STAGES["triangulate"], archive, night, strict=True)
     check_producers_current(STAGES["predict"], archive, night, strict=True)  # tle: no producer
+
+
+_MALLOC = """
+import os, sys
+from pipelines.executors import tune_worker_malloc
+first = tune_worker_malloc()
+print(first, tune_worker_malloc())
+"""
+
+
+def test_a_worker_started_with_dask_malloc_trim_gets_large_malloc_thresholds_once():
+    env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
+    out = subprocess.run([sys.executable, "-c", _MALLOC], env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.split() == ["True", "False"]
+    env.pop("MALLOC_TRIM_THRESHOLD_")
+    out = subprocess.run([sys.executable, "-c", _MALLOC], env=env, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+def test_the_local_cluster_starts_its_workers_without_malloc_trim():
+    from pipelines.executors import make_executor
+
+    with make_executor(workers=2, start_now=True) as ex:
+        ex.wait_ready()
+        seen = ex.client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+    assert list(seen.values()) == [None, None]
