@@ -189,6 +189,8 @@ def run_bench(pairs: int = 100, seed: int = 11, scenario: str = "paper",
         "end_to_end_s_per_pair": base["seconds"] / n_pairs * int(min(workers)),
         "pairs_per_s": rate,
         "seconds": {k: r["seconds"] for k, r in runs.items()},
+        "stage_seconds": {k: {name: st["seconds"] for name, st in r["stages"].items()}
+                          for k, r in runs.items()},
         "scaling_efficiency": eff,
         "cluster_start_s": {k: r["cluster_start_s"] for k, r in runs.items()},
         "night_minutes": {k: (NIGHT_PAIRS / v + runs[k]["cluster_start_s"]) / 60
