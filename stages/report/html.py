@@ -46,7 +46,8 @@ def range_plot(name: str, frames: pd.DataFrame) -> str:
     ax.set_ylabel("range from the left station [km]")
     ax.set_title(name)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    # fixed margins for this figure size: tight_layout measures every text, ~40 ms a figure
+    fig.subplots_adjust(left=0.14, right=0.97, bottom=0.16, top=0.9)
     return _png(fig)
 
 
@@ -63,7 +64,7 @@ def calibration_plot(cal: pd.DataFrame) -> str:
     ax.set_ylabel("star residual rms [px]")
     ax.legend(loc="best", fontsize=8)
     fig.autofmt_xdate()
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.24, top=0.95)
     return _png(fig)
 
 
@@ -78,7 +79,7 @@ def cutout_figure(title: str, left: np.ndarray, right: np.ndarray, pl, pr) -> st
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(title, fontsize=8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.8, wspace=0.06)
     return _png(fig)
 
 
