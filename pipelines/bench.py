@@ -166,13 +166,22 @@ def _stage_medians(run: dict, pairs: int) -> dict:
 
 def run_bench(pairs: int = 100, seed: int = 11, scenario: str = "paper",
               workers: tuple[int, ...] = (1, 2), cache: Path | None = None,
-              log=print) -> dict:
-    """Measure; the dict is what ``skyrange bench --json`` prints."""
+              repeat: int = 1, log=print) -> dict:
+    """Measure; the dict is what ``skyrange bench --json`` prints.
+
+    With ``repeat`` > 1 each worker count runs that many times, alternating, and the run of
+    median duration stands for it (a shared or virtual machine's timings vary by 20-30 %
+    from run to run); every duration is kept under ``all_seconds``.
+    """
     root, night = cached_night(pairs, seed, scenario, cache, log=log)
-    runs = {}
-    for n in workers:
-        log(f"running the night with {n} worker{'s' if n > 1 else ''} ...")
-        runs[str(n)] = _measure(root, night, n)
+    trials: dict[str, list[dict]] = {str(n): [] for n in workers}
+    for k in range(max(int(repeat), 1)):
+        for n in workers:
+            log(f"running the night with {n} worker{'s' if n > 1 else ''}"
+                + (f" ({k + 1} of {repeat})" if repeat > 1 else "") + " ...")
+            trials[str(n)].append(_measure(root, night, n))
+    runs = {k: sorted(v, key=lambda r: r["seconds"])[(len(v) - 1) // 2]
+            for k, v in trials.items()}
     n_pairs = runs[str(min(workers))]["pairs"]
     if not n_pairs:
         raise RuntimeError(f"benchmark night {night} in {root}: no stereo pairs were paired")
@@ -189,6 +198,7 @@ def run_bench(pairs: int = 100, seed: int = 11, scenario: str = "paper",
         "end_to_end_s_per_pair": base["seconds"] / n_pairs * int(min(workers)),
         "pairs_per_s": rate,
         "seconds": {k: r["seconds"] for k, r in runs.items()},
+        "all_seconds": {k: [r["seconds"] for r in v] for k, v in trials.items()},
         "stage_seconds": {k: {name: st["seconds"] for name, st in r["stages"].items()}
                           for k, r in runs.items()},
         "scaling_efficiency": eff,
@@ -221,6 +231,11 @@ def format_bench(b: dict) -> str:
                      f"({b['seconds'][k]:.1f} s; cluster start {b['cluster_start_s'][k]:.1f} s "
                      f"apart); a {NIGHT_PAIRS}-pair night: {b['night_minutes'][k]:.1f} min "
                      f"(target {t['night_minutes']:.0f} min on 2 cores)")
+    runs = b.get("all_seconds", {})
+    if any(len(v) > 1 for v in runs.values()):
+        lines.append("  runs (the median one is shown): " + "; ".join(
+            f"{k} worker{'s' if k != '1' else ''} " + ", ".join(f"{s:.1f}" for s in v) + " s"
+            for k, v in runs.items()))
     if b["scaling_efficiency"] is not None:
         lines.append(f"  scaling efficiency: {b['scaling_efficiency']:.0%} (target "
                      f"{t['scaling_efficiency']:.0%})")
@@ -236,6 +251,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--scenario", default="paper")
     p.add_argument("--workers", default="1,2", help="worker counts, comma-separated")
+    p.add_argument("--repeat", type=int, default=3,
+                   help="runs per worker count; the median one is reported (default 3)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=_run_cli)
 
@@ -246,7 +263,8 @@ def _run_cli(args: argparse.Namespace) -> int:
         print("--workers: give worker counts >= 1, e.g. 1,2", file=sys.stderr)
         return 2
     quiet = (lambda *a, **k: print(*a, **k, file=sys.stderr)) if args.json else print
-    b = run_bench(args.pairs, args.seed, args.scenario, workers, log=quiet)
+    b = run_bench(args.pairs, args.seed, args.scenario, workers, repeat=args.repeat,
+                  log=quiet)
     print(json.dumps(b, indent=1, sort_keys=True) if args.json else format_bench(b))
     return 0
 

@@ -14,7 +14,7 @@ import pytest
 def bench_json(tmp_path_factory):
     cache = tmp_path_factory.mktemp("bench-cache")
     out = subprocess.run([sys.executable, "-m", "pipelines.cli", "bench", "--scenario", "small",
-                          "--pairs", "3", "--workers", "1,2", "--json"],
+                          "--pairs", "3", "--workers", "1,2", "--repeat", "1", "--json"],
                          capture_output=True, text=True, check=True,
                          env={**os.environ, "SKYRANGE_CACHE": str(cache)})
     return json.loads(out.stdout), out.stderr, cache

@@ -19,7 +19,7 @@ PAIRS = 100
 
 
 def test_bench_night_end_to_end():
-    b = run_bench(PAIRS, seed=11, scenario="paper", workers=(1, 2))
+    b = run_bench(PAIRS, seed=11, scenario="paper", workers=(1, 2), repeat=3)
     print("\n" + format_bench(b))
     assert b["pairs"] >= 100
     assert b["detections"]["1"] == b["detections"]["2"]
