@@ -3,7 +3,9 @@
 The paper moves the predicted star set as a whole by a rotation alpha about its centre of mass
 and a translation (dx, dy) (eq. 10): that is a :class:`RigidTransform`. A
 :class:`SimilarityTransform` also lets the scale float (a focal-length mismatch). Both map
-``dst = s * Rot(angle) @ src + (tx, ty)``.
+``dst = s * Rot(angle) @ src + (tx, ty)``, or with ``mirror``, ``dst = s * Rot(angle) @
+diag(1, -1) @ src + (tx, ty)``: between a camera that sees the sky mirror-reversed (an odd
+number of reflections in its optics) and one that does not, the star field is mirrored.
 """
 
 from __future__ import annotations
@@ -24,29 +26,35 @@ def _points(p, name):
 
 @dataclass(frozen=True)
 class SimilarityTransform:
-    """``dst = scale * Rot(angle_rad) @ src + (tx, ty)``; the default is the identity."""
+    """``dst = scale * Rot(angle_rad) @ [diag(1, -1) if mirror] @ src + (tx, ty)``; the
+    default is the identity."""
 
     scale: float = 1.0
     angle_rad: float = 0.0
     tx: float = 0.0
     ty: float = 0.0
+    mirror: bool = False
 
     def __post_init__(self):
         for attr in ("scale", "angle_rad", "tx", "ty"):
             object.__setattr__(self, attr, float(getattr(self, attr)))
+        object.__setattr__(self, "mirror", bool(self.mirror))
         if not (np.isfinite(self.scale) and self.scale > 0):
             raise ValueError("scale must be positive and finite")
 
     _fixed_scale = False
 
     @classmethod
-    def fit(cls, src, dst, weights=None):
+    def fit(cls, src, dst, weights=None, mirror: bool = False):
         """Weighted least-squares fit of ``dst ~ T(src)`` (Umeyama 1991, closed form in 2-D).
 
         Minimises ``sum w_i |T(src_i) - dst_i|^2``; for :class:`RigidTransform` the scale is
-        fixed to 1. Needs at least two distinct points.
+        fixed to 1; with ``mirror`` the transform includes the reflection ``y -> -y`` first.
+        Needs at least two distinct points.
         """
         src = _points(src, "src")
+        if mirror:
+            src = src * np.array([1.0, -1.0])
         dst = _points(dst, "dst")
         if src.shape != dst.shape:
             raise ValueError("src and dst must have the same shape")
@@ -69,14 +77,29 @@ class SimilarityTransform:
         scale = 1.0 if cls._fixed_scale else float(np.hypot(a, b) / var_s)
         c, s = np.cos(angle), np.sin(angle)
         t = md - scale * np.array([c * ms[0] - s * ms[1], s * ms[0] + c * ms[1]])
-        return cls(scale=scale, angle_rad=angle, tx=float(t[0]), ty=float(t[1]))
+        return cls(scale=scale, angle_rad=angle, tx=float(t[0]), ty=float(t[1]),
+                   mirror=mirror)
 
     @property
     def matrix(self) -> np.ndarray:
         """2x3 float64 affine matrix mapping src -> dst (as ``cv2.warpAffine`` expects)."""
         c = self.scale * np.cos(self.angle_rad)
         s = self.scale * np.sin(self.angle_rad)
-        return np.array([[c, -s, self.tx], [s, c, self.ty]], dtype=np.float64)
+        f = -1.0 if self.mirror else 1.0
+        return np.array([[c, -s * f, self.tx], [s, c * f, self.ty]], dtype=np.float64)
+
+    @classmethod
+    def _from_matrix(cls, m: np.ndarray):
+        """The transform of a 2x3 matrix that is a (mirrored) similarity of this class."""
+        a = np.asarray(m, float)[:, :2]
+        mirror = bool(np.linalg.det(a) < 0)
+        r = a * np.array([1.0, -1.0]) if mirror else a  # s Rot
+        scale = float(np.sqrt(abs(np.linalg.det(r))))
+        angle = float(np.arctan2(r[1, 0], r[0, 0]))
+        if cls._fixed_scale:
+            scale = 1.0
+        return cls(scale=scale, angle_rad=angle, tx=float(m[0, 2]), ty=float(m[1, 2]),
+                   mirror=mirror)
 
     def apply(self, pts):
         """Transform points ``(N, 2)`` (or one point ``(2,)``)."""
@@ -86,6 +109,11 @@ class SimilarityTransform:
 
     def inverse(self):
         """The inverse transform (same class)."""
+        if self.mirror:  # (s Rot F)^-1 = F Rot(-a) / s = Rot(a) F / s
+            a = np.linalg.inv(self.matrix[:, :2])
+            t = -a @ np.array([self.tx, self.ty])
+            return type(self)(scale=1.0 / self.scale, angle_rad=self.angle_rad,
+                              tx=float(t[0]), ty=float(t[1]), mirror=True)
         inv_scale = 1.0 / self.scale
         c, s = np.cos(-self.angle_rad), np.sin(-self.angle_rad)
         tx = -inv_scale * (c * self.tx - s * self.ty)
@@ -94,10 +122,14 @@ class SimilarityTransform:
 
     def compose(self, other):
         """``self o other``: apply ``other`` first, then ``self``."""
+        cls = type(self) if type(self) is type(other) else SimilarityTransform
+        if self.mirror or other.mirror:
+            m = np.vstack([self.matrix, [0.0, 0.0, 1.0]]) @ np.vstack([other.matrix,
+                                                                       [0.0, 0.0, 1.0]])
+            return cls._from_matrix(m[:2])
         scale = self.scale * other.scale
         angle = self.angle_rad + other.angle_rad
         t = self.apply(np.array([other.tx, other.ty]))
-        cls = type(self) if type(self) is type(other) else SimilarityTransform
         return cls(scale=scale, angle_rad=angle, tx=float(t[0]), ty=float(t[1]))
 
     def residuals(self, src, dst):

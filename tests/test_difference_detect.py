@@ -197,6 +197,17 @@ def test_similarity_is_the_default_and_outliers_are_rejected(field):
     assert sim.transform.scale == pytest.approx(1.0008, abs=6e-5)
 
 
+def test_a_mirror_reversed_star_field_registers_with_a_mirrored_transform(field):
+    xy = field[0][:60]
+    rng = np.random.default_rng(1)
+    mirrored = SimilarityTransform(1.0003, 0.02, 40.0, 1600.0, mirror=True)
+    dst = mirrored.apply(xy) + rng.normal(0, 0.1, xy.shape)
+    reg = fit_registration(xy, dst, "similarity")
+    assert reg.transform.mirror and reg.rms_px < 0.2 and reg.n_used >= 57
+    plain = fit_registration(xy, T_LR.apply(xy) + rng.normal(0, 0.1, xy.shape))
+    assert not plain.transform.mirror  # a proper field stays proper
+
+
 def test_overlap_region_matches_a_brute_force_test():
     m = SimilarityTransform(1.0, np.radians(30), 200, -50).matrix
     reg = AffineRegion(m, (300, 400), (300, 400), 4.0)

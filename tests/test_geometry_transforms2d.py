@@ -124,3 +124,29 @@ def test_paper_table1_left_to_right_similarity_fit(testdata):
           f"max |r| {np.linalg.norm(T.residuals(left, right), axis=1).max():.3f} px, "
           f"scale {T.scale:.6f} (f_R/f_L from Sec. 3.2: {79839.60 / 79772.22:.6f})")
     assert rms == pytest.approx(0.21, abs=0.03)
+
+
+def test_a_mirrored_similarity_is_fitted_exactly_and_reflects_y_first():
+    rng = np.random.default_rng(3)
+    src = rng.uniform(0, 2000, (30, 2))
+    true = SimilarityTransform(1.0004, 0.3, 12.0, -40.0, mirror=True)
+    dst = true.apply(src)
+    # hand-derived: x' = s (cos a x + sin a y) + tx, y' = s (sin a x - cos a y) + ty
+    s, a = 1.0004, 0.3
+    x, y = src[0]
+    assert np.allclose(dst[0], [s * (np.cos(a) * x + np.sin(a) * y) + 12.0,
+                                s * (np.sin(a) * x - np.cos(a) * y) - 40.0])
+    got = SimilarityTransform.fit(src, dst, mirror=True)
+    assert got.mirror and np.allclose(got.matrix, true.matrix, atol=1e-9)
+    assert SimilarityTransform.fit(src, dst).rms(src, dst) > 100.0  # no proper fit does
+
+
+def test_a_mirrored_transform_inverts_and_composes_like_its_matrix():
+    t = SimilarityTransform(0.999, -1.1, 5.0, 7.0, mirror=True)
+    u = SimilarityTransform(1.002, 0.4, -3.0, 2.0)
+    p = np.array([[100.0, 200.0], [-50.0, 30.0]])
+    assert np.allclose(t.inverse().apply(t.apply(p)), p)
+    both = t.compose(t)
+    assert not both.mirror and np.allclose(both.apply(p), t.apply(t.apply(p)))
+    mixed = u.compose(t)
+    assert mixed.mirror and np.allclose(mixed.apply(p), u.apply(t.apply(p)))

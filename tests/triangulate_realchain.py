@@ -101,9 +101,6 @@ UPSTREAM = {
                     "22 DNU): 50/53 = 94.3 %",
     "short seed 7 noisy sky": "differencing gives no right candidate for Molniya 1-91 in pair "
                               "37 (41 DNU): 3/4 frames > 20 DNU",
-    "short seed 8 mirrored right camera": "differencing's star transform is a similarity "
-                                          "without reflection: every pair poor_registration "
-                                          "(600 px rms) with a mirror-reversed right camera",
     "short seed 10 poor seeing, gradient": "differencing gives no right candidate for 3 of "
                                            "28 MEO frames (seeing 4.5 px, 4 DNU gradient)",
 }

@@ -69,7 +69,8 @@ def fit_registration(src, dst, kind: str = "similarity", *, clip: float = 4.0,
     After each fit, stars whose residual exceeds ``max(clip * 1.4826 * median residual,
     floor_px)`` are left out and the fit repeated, until the set is stable (a mismatched
     star, a star blended in one frame only). At least three stars stay in (two when only two
-    are given).
+    are given). A mirrored transform is fitted too and kept when it is clearly better (a
+    camera that sees the sky mirror-reversed paired with one that does not).
 
     Raises
     ------
@@ -84,10 +85,24 @@ def fit_registration(src, dst, kind: str = "similarity", *, clip: float = 4.0,
     n = len(src)
     if n < 2:
         raise RegistrationError(f"{n} common star(s): a transform needs at least 2")
+    best = None
+    for mirror in (False, True):
+        tr, inl, res = _robust_fit(cls, src, dst, mirror, clip, floor_px, max_iter)
+        rms = float(np.sqrt(np.mean(res[inl] ** 2)))
+        reg = Registration(tr, kind, n, inl, rms, float(np.max(res[inl])))
+        # mirrored only when it is clearly the better model: one station's optics reflect
+        # the sky an odd number of times, the other's an even number (a diagonal mirror)
+        if best is None or (reg.n_used >= best.n_used and reg.rms_px < best.rms_px / 3.0):
+            best = reg
+    return best
+
+
+def _robust_fit(cls, src, dst, mirror: bool, clip: float, floor_px: float, max_iter: int):
+    n = len(src)
     inl = np.ones(n, bool)
-    tr = cls.fit(src, dst)
+    tr = cls.fit(src, dst, mirror=mirror)
     for _ in range(max_iter):
-        tr = cls.fit(src[inl], dst[inl])
+        tr = cls.fit(src[inl], dst[inl], mirror=mirror)
         res = np.hypot(*tr.residuals(src, dst).T)
         thr = max(clip * 1.4826 * float(np.median(res[inl])), floor_px)
         new = res <= thr
@@ -96,7 +111,5 @@ def fit_registration(src, dst, kind: str = "similarity", *, clip: float = 4.0,
         if np.array_equal(new, inl):
             break
         inl = new
-    tr = cls.fit(src[inl], dst[inl])
-    res = np.hypot(*tr.residuals(src, dst).T)
-    return Registration(tr, kind, n, inl, float(np.sqrt(np.mean(res[inl] ** 2))),
-                        float(np.max(res[inl])))
+    tr = cls.fit(src[inl], dst[inl], mirror=mirror)
+    return tr, inl, np.hypot(*tr.residuals(src, dst).T)

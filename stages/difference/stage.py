@@ -401,7 +401,7 @@ class DifferenceStage(Stage):
     """Satellite candidates by left/right (or running-average) difference analysis."""
 
     name = "difference"
-    version = "2"
+    version = "3"  # 3: a mirrored star transform when one camera sees the sky reversed
     inputs = {
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "per frame: did star matching succeed"),
