@@ -1,9 +1,10 @@
 """The night benchmark (``skyrange bench``, ``make bench``): issue 6's figures, measured.
 
-A simulated night like the paper's (full-size 2352 x 1568 frames, real element sets) of
-``pairs`` stereo pairs is processed from scratch with 1 worker (this process's code, no dask)
-and with a LocalCluster of N workers, each run in a fresh process so that nothing one run
-cached (headers, hashes) helps the next, and so that memory is measured per run.
+A simulated night like the paper's (full-size 2352 x 1568 frames, real element sets) of at
+most ``pairs`` stereo pairs (the whole paper night has 231) is processed from scratch with
+1 worker (this process's code, no dask) and with a LocalCluster of N workers, each run in a
+fresh process so that nothing one run cached (headers, hashes) helps the next, and so that
+memory is measured per run.
 
 Figures, each beside its target and beside the paper's 10 s per pair:
 
@@ -164,7 +165,7 @@ def _stage_medians(run: dict, pairs: int) -> dict:
     return out
 
 
-def run_bench(pairs: int = 100, seed: int = 11, scenario: str = "paper",
+def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
               workers: tuple[int, ...] = (1, 2), cache: Path | None = None,
               repeat: int = 1, log=print) -> dict:
     """Measure; the dict is what ``skyrange bench --json`` prints.
@@ -247,7 +248,10 @@ def format_bench(b: dict) -> str:
 def register(subparsers) -> None:
     p = subparsers.add_parser("bench", help="benchmark the night pipeline on a simulated "
                                             "full-size night (1 and N workers)")
-    p.add_argument("--pairs", type=int, default=100, help="stereo pairs (default 100)")
+    p.add_argument("--pairs", type=int, default=300,
+                   help="stereo pairs at most (default 300: the whole paper night, 231 pairs; "
+                        "a night's fixed costs, report and catalog, weigh as on a real night "
+                        "of ~1,350 pairs only on a long one)")
     p.add_argument("--seed", type=int, default=11)
     p.add_argument("--scenario", default="paper")
     p.add_argument("--workers", default="1,2", help="worker counts, comma-separated")

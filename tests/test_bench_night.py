@@ -1,4 +1,5 @@
-"""End-to-end night benchmark (``make bench``), issue 6: at least 100 full-size pairs.
+"""End-to-end night benchmark (``make bench``), issue 6: at least 100 full-size pairs (the whole
+paper night, 231 pairs, and its first 100).
 
 Prints (through :mod:`pipelines.bench`, the code behind ``skyrange bench``) the median time
 per frame or pair of each stage, seconds per pair per core, the throughput with 1 and 2
@@ -15,11 +16,10 @@ from pipelines.bench import format_bench, run_bench
 
 pytestmark = pytest.mark.bench
 
-PAIRS = 100
 
-
-def test_bench_night_end_to_end():
-    b = run_bench(PAIRS, seed=11, scenario="paper", workers=(1, 2), repeat=3)
+@pytest.mark.parametrize("pairs", [300, 100])
+def test_bench_night_end_to_end(pairs):
+    b = run_bench(pairs, seed=11, scenario="paper", workers=(1, 2), repeat=3)
     print("\n" + format_bench(b))
     assert b["pairs"] >= 100
     assert b["detections"]["1"] == b["detections"]["2"]
