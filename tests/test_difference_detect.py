@@ -283,6 +283,26 @@ def test_saturated_star_spikes_and_bleed_trails_are_not_streaks(field):
     assert len(without) >= 3  # what the saturated-star handling removes
 
 
+def test_a_streak_that_crosses_a_saturated_star_is_kept(field):
+    """Its halves point at the core like a spike, but they do not fade away from it. (The
+    blooming about the core is still cut out of it: two halves when the star is large.)"""
+    xy, flux = field
+    bright = np.array([[320.0, 240.0]])
+    xy2 = np.vstack([xy, bright])
+    flux2 = np.concatenate([flux, [1500.0 * 10 ** (-0.4 * (8.0 - 12.0))]])
+    across = _streak(270, 240, 370, 240)  # through the star's core
+    left = _frame(None, xy2, flux2, [across], brightness=60.0, seed=1, spike=0.3)
+    right = _frame(None, T_LR.apply(xy2), flux2, seed=2, spike=1.1)
+    assert (left == 255).sum() > 10
+    t = _detect(left, right, T_LR.matrix).objects
+    assert 1 <= len(t) <= 2, t
+    assert (abs(t.y_px - 240) < 1.0).all() and t.length_px.sum() > 70
+    assert t.bbox_x0.min() <= 272 and t.bbox_x1.max() >= 368  # both ends
+    # every radial component taken for an artifact: all but a stub of the streak is lost
+    old = _detect(left, right, T_LR.matrix, DetectParams(saturation_flat_frac=0.0)).objects
+    assert old.n_px.sum() < 0.2 * t.n_px.sum()
+
+
 @pytest.mark.parametrize("brightness", [240.0, 600.0])
 def test_a_saturated_satellite_is_no_star(field, brightness):
     """A flaring satellite saturates (paper Fig. 15) but has no counterpart in the other frame

@@ -95,14 +95,8 @@ def cases() -> list[Case]:
 #: Cases whose end-to-end figures miss the acceptance for a reason upstream of this stage
 #: (measured; the stereo-only figures of these cases still pass).
 UPSTREAM = {
-    "paper seed 2": "differencing gives no candidate on one side for 3 of the 53 MEO frames "
-                    "(GLONASS 733 pair 16 right, near the image edge; GLONASS 738 pair 23 "
-                    "left, 65 DNU, a saturated star on the streak; GPS PRN 8 pair 56 left, "
-                    "22 DNU): 50/53 = 94.3 %",
     "short seed 7 noisy sky": "differencing gives no right candidate for Molniya 1-91 in pair "
                               "37 (41 DNU): 3/4 frames > 20 DNU",
-    "short seed 10 poor seeing, gradient": "differencing gives no right candidate for 3 of "
-                                           "28 MEO frames (seeing 4.5 px, 4 DNU gradient)",
 }
 
 

@@ -137,7 +137,7 @@ def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DetectParams, *,
     big = np.bincount(labels, minlength=1)[labels] >= min_pixels if len(labels) else labels > 0
     xs, ys, d, labels = xs[big], ys[big], d[big], labels[big]
     if sat is not None and len(xs):
-        art = sat.radial_components(xs, ys, labels)
+        art = sat.radial_components(xs, ys, labels, d)
         xs, ys, d, labels = xs[~art], ys[~art], d[~art], labels[~art]
     if keep_images:
         images["kept"] = (xs.copy(), ys.copy())

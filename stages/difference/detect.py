@@ -61,6 +61,7 @@ class DetectParams:
     saturation_gap_px: float = 6.0
     saturation_link_px: float = 12.0
     saturation_zone_scale: float = 0.3
+    saturation_flat_frac: float = 0.9
     saturation_counterpart_frac: float = 0.4
     saturation_counterpart_px: int = 3
 

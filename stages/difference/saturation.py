@@ -62,6 +62,7 @@ class SaturatedStars:
     gap_px: float
     zone_scale: float
     n_no_counterpart: int = 0  # saturated groups without a background counterpart (no stars)
+    flat_frac: float = 0.0  # see radial_components
     _tree: cKDTree | None = None
 
     def __len__(self) -> int:
@@ -81,8 +82,14 @@ class SaturatedStars:
             return np.zeros(len(xs), bool)
         return self._nearest(xs, ys, self.grow_px)[0]
 
-    def radial_components(self, xs, ys, labels) -> np.ndarray:
-        """Per pixel: is its component an artifact of a saturated star (see the module)?"""
+    def radial_components(self, xs, ys, labels, values=None) -> np.ndarray:
+        """Per pixel: is its component an artifact of a saturated star (see the module)?
+
+        With the difference values ``values`` and ``flat_frac`` > 0, a radial component whose far
+        half (from the star) is at least ``flat_frac`` as bright as its near half is kept: a
+        spike or a bleed trail fades away from the core, a satellite streak that crosses the
+        star does not (its surface brightness is the same along its length).
+        """
         xs = np.asarray(xs, float)
         ys = np.asarray(ys, float)
         if len(self) == 0 or len(xs) == 0:
@@ -117,8 +124,24 @@ class SaturatedStars:
                 continue
             ox, oy = self.centre[k, 0] - mx[comp], self.centre[k, 1] - my[comp]
             across = abs(ox * np.sin(theta[comp]) - oy * np.cos(theta[comp]))
-            bad[comp] |= across <= self.radius[k] + self.radial_tol_px
+            if across <= self.radius[k] + self.radial_tol_px and not self._flat(
+                    xs, ys, g, comp, k, values):
+                bad[comp] = True
         return bad[g]
+
+    def _flat(self, xs, ys, g, comp: int, k: int, values) -> bool:
+        """Is component ``comp`` as bright far from star ``k`` as near it (a streak)?"""
+        if values is None or not self.flat_frac > 0:
+            return False
+        mine = g == comp
+        if np.count_nonzero(mine) < 40:  # too few pixels to tell a profile
+            return False
+        r = np.hypot(xs[mine] - self.centre[k, 0], ys[mine] - self.centre[k, 1])
+        v = np.asarray(values, float)[mine]
+        near = r <= np.median(r)
+        if near.all() or not near.any():
+            return False
+        return bool(np.mean(v[~near]) >= self.flat_frac * np.mean(v[near]))
 
 
 def _densest(xs: np.ndarray, ys: np.ndarray, group: np.ndarray, K: int) -> np.ndarray:
@@ -200,4 +223,5 @@ def find_saturated(image: np.ndarray, level: float | None, params: DetectParams,
                           float(params.saturation_grow_px),
                           float(params.saturation_radial_tol_px),
                           float(params.saturation_gap_px),
-                          float(params.saturation_zone_scale), n_none)
+                          float(params.saturation_zone_scale), n_none,
+                          float(params.saturation_flat_frac))

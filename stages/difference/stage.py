@@ -76,6 +76,10 @@ class DifferenceConfig:
     saturation_link_px: float = param(12.0, "saturated groups this close are one star [px]")
     saturation_zone_scale: float = param(0.3, "... plus this times the core radius cubed "
                                               "[1/px^2]")
+    saturation_flat_frac: float = param(
+        0.9, "a radial component is a satellite crossing the star, not a spike or a bleed "
+             "trail, when its far half is at least this fraction as bright as its near half "
+             "(artifacts fade away from the core); 0: every radial component is an artifact")
     saturation_counterpart_frac: float = param(
         0.4, "a saturated group is a star only if the background (the other frame warped, "
              "eq. 15) reaches this fraction of the saturation level near its core; a "
@@ -112,6 +116,7 @@ class DifferenceConfig:
             saturation_gap_px=self.saturation_gap_px,
             saturation_link_px=self.saturation_link_px,
             saturation_zone_scale=self.saturation_zone_scale,
+            saturation_flat_frac=self.saturation_flat_frac,
             saturation_counterpart_frac=self.saturation_counterpart_frac,
             saturation_counterpart_px=self.saturation_counterpart_px)
 
@@ -401,7 +406,7 @@ class DifferenceStage(Stage):
     """Satellite candidates by left/right (or running-average) difference analysis."""
 
     name = "difference"
-    version = "3"  # 3: a mirrored star transform when one camera sees the sky reversed
+    version = "4"  # 3: mirrored star transforms; 4: streaks that cross a saturated star
     inputs = {
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "per frame: did star matching succeed"),
