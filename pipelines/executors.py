@@ -134,10 +134,17 @@ class LocalClusterExecutor(DaskExecutor):
             from distributed import Client, LocalCluster
 
             log.info("starting a LocalCluster of %d workers", self.workers)
-            # the workers' statistical profiler samples every task thread 100 times a second:
-            # a few per cent of every unit, for a dashboard we do not start; and no
-            # MALLOC_TRIM_THRESHOLD_ (see tune_worker_malloc)
+            # The workers' statistical profiler samples every task thread 100 times a second,
+            # for a dashboard we do not start; the event-loop ticks (every 20 ms), system and
+            # memory monitors and work stealing (every 100-500 ms) wake every process and
+            # contend for the GIL with the unit running there: slower timers cut the driver's
+            # CPU during a stage by a third and the night by ~5 %. No MALLOC_TRIM_THRESHOLD_
+            # (see tune_worker_malloc).
             dask.config.set({"distributed.worker.profile.enabled": False,
+                             "distributed.admin.tick.interval": "500ms",
+                             "distributed.admin.system-monitor.interval": "2s",
+                             "distributed.worker.memory.monitor-interval": "1s",
+                             "distributed.scheduler.work-stealing-interval": "500ms",
                              "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None})
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                    processes=True, dashboard_address=None,
