@@ -171,17 +171,22 @@ def _data_bytes(hdu) -> int:
     return abs(int(h.get("BITPIX", 8))) // 8 * math.prod(axes) if axes else 0
 
 
+def _check_length(path: object, size: int, need: int) -> None:
+    """A truncated file (a copy cut short, a disk that filled) still has a readable header:
+    only its length tells."""
+    if size < need:
+        raise FrameError(path, f"truncated: the file has {size} bytes, its header announces "
+                               f"{need}")
+
+
 def _image_hdu(hdul: fits.HDUList, path: object):
     for hdu in hdul:
         if isinstance(hdu, fits.CompImageHDU) or (
                 isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.header.get("NAXIS", 0)):
-            # A truncated file (a copy cut short, a disk that filled) still has a readable
-            # header: only the length tells, so header-only readers check it too.
             need = hdu.fileinfo()["datLoc"] + _data_bytes(hdu)
             size = Path(path).stat().st_size if isinstance(path, (str, os.PathLike)) else None
-            if size is not None and size < need:
-                raise FrameError(path, f"truncated: the file has {size} bytes, its header "
-                                       f"announces {need}")
+            if size is not None:
+                _check_length(path, size, need)
             return hdu
     size = Path(path).stat().st_size if isinstance(path, (str, os.PathLike)) else 0
     if size % 2880:
@@ -277,9 +282,7 @@ def _plain_header(path: str | os.PathLike) -> dict | None:
                 * int(values["NAXIS2"]))
     except (KeyError, TypeError, ValueError):
         return None
-    if size < need:
-        raise FrameError(path, f"truncated: the file has {size} bytes, its header announces "
-                               f"{need}")
+    _check_length(path, size, need)
     return values
 
 

@@ -31,13 +31,14 @@ import numpy as np
 import pandas as pd
 
 from schemas import FrameError, get_artifact
+from stages._night import rows_where, table_frame
 from stages.base import Connection, Stage, param, register_stage
 
 from .analysis import detect_side, running_background, stereo_background
 from .detect import DetectParams
 from .registration import RegistrationError, common_stars, fit_registration, frame_stars
 
-__all__ = ["DifferenceConfig", "DifferenceStage", "NightTables", "PairInputs",
+__all__ = ["DifferenceConfig", "DifferenceStage", "PairInputs",
            "difference_pair", "pair_inputs", "read_frame", "PAIR_COLUMNS", "CANDIDATE_COLUMNS"]
 
 PAIR_COLUMNS = get_artifact("difference_pairs").schema.names
@@ -308,9 +309,8 @@ def read_frame(io, station: str, frame: str, connection: str = "frames"):
     return image, None
 
 
-def _earlier_frames(cal: pd.DataFrame, by_frame: pd.DataFrame, fid: str,
-                    cfg: DifferenceConfig) -> list[str]:
-    me = by_frame.loc[fid]
+def _earlier_frames(cal: pd.DataFrame, me, fid: str, cfg: DifferenceConfig) -> list[str]:
+    """This station's calibrated frames before frame ``fid`` (row ``me``), newest first."""
     if pd.isna(me["t_mid"]):
         return []
     same = cal[(cal.station == me["station"]) & (cal.status == cfg.calibrated_status)
@@ -322,80 +322,45 @@ def _earlier_frames(cal: pd.DataFrame, by_frame: pd.DataFrame, fid: str,
     return same.sort_values("dt").frame_id.head(cfg.history_frames).tolist()
 
 
-class NightTables:
-    """The night's ``calibrations`` and ``star_matches`` indexed once for many pairs: a unit
-    then costs dictionary look-ups, not a scan of the night's tables (about 25 ms a pair on a
-    600-frame night)."""
-
-    def __init__(self, cal: pd.DataFrame, matches: pd.DataFrame, star_flag: str = "ok"):
-        self.cal = cal
-        self.star_flag = star_flag
-        self.by_frame = cal.drop_duplicates("frame_id").set_index("frame_id")
-        self._rows = dict(tuple(matches.groupby("frame_id", sort=False)))
-        self._empty = matches.iloc[:0]
-        self._done: dict[str, pd.DataFrame] = {}
-
-    def stars(self, frame_id: str) -> pd.DataFrame:
-        """:func:`~stages.difference.registration.frame_stars` of the frame."""
-        if frame_id not in self._done:
-            self._done[frame_id] = frame_stars(self._rows.get(frame_id, self._empty),
-                                               frame_id, self.star_flag)
-        return self._done[frame_id]
-
-
-def pair_inputs(pair: dict, cal: pd.DataFrame, matches: pd.DataFrame | None, load_frame,
-                cfg: DifferenceConfig, tables: NightTables | None = None) -> PairInputs:
+def pair_inputs(pair: dict, cal: pd.DataFrame, matches: pd.DataFrame, load_frame,
+                cfg: DifferenceConfig) -> PairInputs:
     """What :func:`difference_pair` needs for one ``pairs`` row, from the night's
-    ``calibrations`` and ``star_matches`` tables (or their ``tables`` index, built once for
-    many pairs); ``load_frame(station, frame_id)`` gives (image, None) or (None, why). Frames
-    are loaded only where they are used."""
-    if tables is None:
-        tables = NightTables(cal, matches, cfg.star_flag)
+    ``calibrations`` and ``star_matches`` tables; ``load_frame(station, frame_id)`` gives
+    (image, None) or (None, why). Frames are loaded only where they are used. The tables are
+    grouped by frame once (:func:`stages._night.rows_where`), not scanned per pair."""
     pair = {k: (None if (v is None or (isinstance(v, float) and np.isnan(v))) else v)
             for k, v in pair.items()}
     stations = {"left": pair["left_station"], "right": pair["right_station"]}
     images, errors, calibrated, stars, history = {}, {}, {}, {}, {}
-    by_frame = tables.by_frame
+
+    def frame_matches(fid):
+        return frame_stars(rows_where(matches, "frame_id", fid), fid, cfg.star_flag)
+
     for side in ("left", "right"):
         fid = pair.get(f"{side}_frame")
         images[side] = errors[side] = None
         calibrated[side] = (False, "no frame")
         if fid is None:
             continue
-        if fid not in by_frame.index:
+        mine = rows_where(cal, "frame_id", fid)
+        if mine.empty:
             calibrated[side] = (False, "not in calibrations")
         else:
-            c = by_frame.loc[fid]
+            c = mine.iloc[0]
             ok = c["status"] == cfg.calibrated_status
             calibrated[side] = (bool(ok), f"calibration status {c['status']!r}"
                                 + (f" ({c['reason']})" if c["reason"] else ""))
-        stars[fid] = tables.stars(fid)
+        stars[fid] = frame_matches(fid)
         need = cfg.mode != "stereo" or pair.get("status") == "paired"
         if need and calibrated[side][0]:
             images[side], errors[side] = load_frame(stations[side], fid)
         if cfg.mode == "running_average" and calibrated[side][0]:
             history[side] = []
-            for hid in _earlier_frames(tables.cal, by_frame, fid, cfg):
-                stars[hid] = tables.stars(hid)
+            for hid in _earlier_frames(cal, mine.iloc[0], fid, cfg):
+                stars[hid] = frame_matches(hid)
                 img, _ = load_frame(stations[side], hid)
                 history[side].append((hid, img))
     return PairInputs(pair, images, errors, calibrated, stars, history)
-
-
-_INDEX: dict = {}
-
-
-def _night_index(pairs_tbl, cal_tbl, matches_tbl, star_flag: str):
-    """(pairs by id, :class:`NightTables`) for the night's Arrow tables, kept for the next
-    unit in this process; the key holds the tables themselves, so it cannot outlive them."""
-    key = (id(pairs_tbl), id(cal_tbl), id(matches_tbl), star_flag)
-    hit = _INDEX.get("key")
-    if hit is None or hit[0] != key:
-        pairs = {r["pair_id"]: r for r in pairs_tbl.to_pandas().to_dict("records")}
-        tables = NightTables(cal_tbl.to_pandas(), matches_tbl.to_pandas(), star_flag)
-        _INDEX["key"] = (key, (pairs_tbl, cal_tbl, matches_tbl), (pairs, tables))
-        hit = _INDEX["key"]
-    return hit[2]
 
 
 # -- the stage --------------------------------------------------------------------------------
@@ -427,10 +392,10 @@ class DifferenceStage(Stage):
 
     def gather(self, io, unit: str) -> PairInputs:
         """Read what pair ``unit`` needs from the archive."""
-        pairs, tables = _night_index(io.read_one("pairs"), io.read_one("calibrations"),
-                                     io.read_one("star_matches"), self.config.star_flag)
-        return pair_inputs(dict(pairs[unit]), tables.cal, None,
-                           lambda st, fid: read_frame(io, st, fid), self.config, tables)
+        pair = rows_where(table_frame(io, "pairs"), "pair_id", unit).iloc[0].to_dict()
+        return pair_inputs(pair, table_frame(io, "calibrations"),
+                           table_frame(io, "star_matches"),
+                           lambda st, fid: read_frame(io, st, fid), self.config)
 
     def run_unit(self, io, unit: str) -> dict:
         row, cands, _ = difference_pair(self.gather(io, unit), self.config)

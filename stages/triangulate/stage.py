@@ -9,7 +9,6 @@ pair: ranged or not, with the reason) and ``triangulation_matches`` (every coupl
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +19,7 @@ from geometry import Camera, Station
 from geometry.camera import star_tracking_rotation
 from schemas import get_artifact
 
+from .._night import rows_where, table_frame
 from ..base import Connection, Stage, param, register_stage
 from .identify import IdentifyParams, identify
 from .match import Blobs, MatchParams, match_pair
@@ -94,45 +94,22 @@ def sigma_calibration_px(row, floor: float) -> float:
     return float(max(floor, rms / np.sqrt(max(int(used) - 3, 1))))
 
 
-_CACHE: dict[tuple, pd.DataFrame] = {}
-
 #: Inputs that the ``rematch`` stage finalises: its table, when there is one, replaces the first.
 _FINAL = {"calibrations": "calibrations_final", "candidates": "candidates_final",
           "difference_pairs": "difference_pairs_final"}
 
 
 def _table(io, connection: str) -> pd.DataFrame | None:
-    """The night's table of an input (None if absent), cached by path, size and mtime; for
-    the inputs the ``rematch`` stage finalises, its final table when there is one."""
+    """The night's table of an input (None if absent), once per process; for the inputs the
+    ``rematch`` stage finalises, its final table when there is one."""
     if connection in _FINAL and io.refs(_FINAL[connection]):
         connection = _FINAL[connection]
-    refs = io.refs(connection)
-    if not refs:
-        return None
-    path = refs[0].path
-    st = os.stat(path)
-    key = (str(path), st.st_size, st.st_mtime_ns)
-    if key not in _CACHE:
-        if len(_CACHE) > 16:
-            _CACHE.clear()
-        _CACHE[key] = io.read(refs[0]).to_pandas()
-    return _CACHE[key]
-
-
-_GROUPS: dict[tuple, tuple] = {}
+    return table_frame(io, connection)
 
 
 def _rows(io, connection: str, column: str, value) -> pd.DataFrame:
-    """The rows of the night's table (:func:`_table`) with ``column == value``, in table
-    order: grouped once per table, so a unit costs a look-up, not a scan of the night."""
-    df = _table(io, connection)
-    key = (id(df), column)
-    hit = _GROUPS.get(key)
-    if hit is None or hit[0] is not df:
-        if len(_GROUPS) > 16:
-            _GROUPS.clear()
-        hit = _GROUPS[key] = (df, dict(tuple(df.groupby(column, sort=False))), df.iloc[:0])
-    return hit[1].get(value, hit[2])
+    """The rows of the night's table (:func:`_table`) with ``column == value``."""
+    return rows_where(_table(io, connection), column, value)
 
 
 def _empty(artifact: str) -> pd.DataFrame:
