@@ -209,6 +209,10 @@ INGEST_LOG = register(ArtifactType(
 # principal axis: angle from +x toward +y, endpoints where the axis leaves the blob. x_px, y_px:
 # centroid of the detected part (the midpoint of the endpoints, on the axis through the pixels'
 # mean: holes cut into a streak do not pull it along); xw_px, yw_px: intensity-weighted mean.
+# tentative: the blob holds pixels that the saturated-star artifact filter would have dropped
+# (a streak part pointing at a saturated star's core, like a spike or a bleed trail); a
+# consumer takes it only when the other image confirms it (triangulate: matched to a
+# non-tentative blob, never tentative with tentative).
 
 CANDIDATES = register(ArtifactType(
     "candidates", "parquet", ("night",), "{night}/difference/candidates.parquet",
@@ -219,7 +223,7 @@ CANDIDATES = register(ArtifactType(
         ("angle_deg", f64), ("x0_px", f64), ("y0_px", f64), ("x1_px", f64), ("y1_px", f64),
         ("length_px", f64), ("width_px", f64), ("mean_dnu", f64), ("peak_dnu", f64),
         ("bbox_x0", i32), ("bbox_y0", i32), ("bbox_x1", i32), ("bbox_y1", i32),
-        ("touches_edge", b),
+        ("touches_edge", b), ("tentative", b),
     ),
     sort_by=("pair_id", "side", "blob_id")))
 

@@ -278,7 +278,7 @@ def test_saturated_star_spikes_and_bleed_trails_are_not_streaks(field):
     t = res.objects
     assert len(t) == 1, t
     assert _on_segment(t.iloc[0].x_px, t.iloc[0].y_px, CLEAR[5]) < 1.0
-    assert t.iloc[0].length_px > 30
+    assert t.iloc[0].length_px > 30 and not t.iloc[0].tentative
     without = _detect(left, right, T_LR.matrix, DetectParams(saturation_dnu=1e9)).objects
     assert len(without) >= 3  # what the saturated-star handling removes
 
@@ -301,6 +301,76 @@ def test_a_streak_that_crosses_a_saturated_star_is_kept(field):
     # every radial component taken for an artifact: all but a stub of the streak is lost
     old = _detect(left, right, T_LR.matrix, DetectParams(saturation_flat_frac=0.0)).objects
     assert old.n_px.sum() < 0.2 * t.n_px.sum()
+
+
+def test_a_streak_passing_beside_a_saturated_star_is_kept_tentatively(field):
+    """The star's mask cuts a short streak that passes 6 px from the core into a piece that
+    points at the core (as a spike does) and a remnant under the size filter; together they
+    miss the core: the streak is kept, whole, and flagged tentative for the stereo match."""
+    xy, flux = field
+    star = np.array([220.0, 285.0])
+    u, across = np.array([0.6, 0.8]), np.array([0.8, -0.6])
+    p0 = star - 6.0 * across - 12.0 * u
+    seg = _streak(*p0, *(p0 + 20.0 * u))
+    xy2 = np.vstack([xy, star])
+    flux2 = np.concatenate([flux, [1500.0 * 10 ** (-0.4 * (10.5 - 12.0))]])
+    left = _frame(None, xy2, flux2, [seg], seed=1, spike=0.3)
+    right = _frame(None, T_LR.apply(xy2), flux2, seed=2, spike=1.1)
+    assert (left == 255).sum() >= 5  # the star saturates
+    t = _detect(left, right, T_LR.matrix).objects
+    assert len(t) == 1, t
+    c = t.iloc[0]
+    assert c.tentative
+    assert np.hypot(c.x_px - (p0[0] + 10 * u[0]), c.y_px - (p0[1] + 10 * u[1])) < 1.5
+    assert abs(((c.angle_deg - 53.13) + 90) % 180 - 90) < 10
+    # without the rescue the piece is taken for the star's artifact and the streak is lost
+    assert len(_detect(left, right, T_LR.matrix, DetectParams(saturation_rescue=False))
+               .objects) == 0
+
+
+def _bar(x0, x1, y0, y1):
+    yy, xx = np.mgrid[y0:y1 + 1, x0:x1 + 1]
+    return xx.ravel(), yy.ravel()
+
+
+def test_the_near_half_of_a_streak_across_a_saturated_star_is_joined_to_its_far_half():
+    """Across the star: a radial piece (C) whose line a kept component on the far side (D)
+    continues is rescued and linked to it; a spike (E) of the same star is not."""
+    from stages.difference.saturation import SaturatedStars
+
+    core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
+    sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
+                         np.array([3.0]), 4.0, 2.0, 6.0, 0.3)
+    parts = [_bar(36, 43, 49, 51), _bar(57, 95, 49, 51), _bar(49, 51, 64, 80)]  # C, D, E
+    xs = np.concatenate([p[0] for p in parts])
+    ys = np.concatenate([p[1] for p in parts])
+    labels = np.concatenate([np.full(len(p[0]), k) for k, p in enumerate(parts)])
+    star_of = np.array([0, -1, 0])  # C and E point at the core; D was kept
+    rescued, links = sat.rescue(xs, ys, labels, np.full(len(xs), 30.0),
+                                np.ones(len(xs), bool), star_of, 12.0, 4, 2.0)
+    assert rescued[labels == 0].all() and not rescued[labels > 0].any()
+    assert links == [(0, 1)]
+    obj = group_fragments(xs, ys, labels, 12.0, links)
+    assert obj[labels == 0][0] == obj[labels == 1][0] != obj[labels == 2][0]
+
+
+def test_a_spike_with_a_noise_hit_beside_it_stays_an_artifact():
+    """Beside the star: a spike (radial) and a remnant of a few pixels near it whose union
+    still points at the core, or a remnant of 1-2 px (noise): nothing is rescued."""
+    from stages.difference.saturation import SaturatedStars
+
+    core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
+    sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
+                         np.array([3.0]), 4.0, 2.0, 6.0, 0.3)
+    for extra in (_bar(75, 76, 50, 51), _bar(70, 70, 58, 58)):  # on its line; a noise hit
+        parts = [_bar(57, 72, 49, 51), extra]
+        xs = np.concatenate([p[0] for p in parts])
+        ys = np.concatenate([p[1] for p in parts])
+        labels = np.concatenate([np.full(len(p[0]), k) for k, p in enumerate(parts)])
+        big = labels == 0
+        rescued, links = sat.rescue(xs, ys, labels, np.full(len(xs), 30.0), big,
+                                    np.array([0, -1]), 12.0, 4, 2.0)
+        assert not rescued.any() and links == []
 
 
 @pytest.mark.parametrize("brightness", [240.0, 600.0])

@@ -427,3 +427,67 @@ def test_a_blob_wider_than_its_counterpart_is_given_a_wider_sigma(paper_stereo_r
     err = abs(res_wide.range_left_km[0] - np.linalg.norm(X - rig["o_l"]))
     assert err > 2 * res_clean.sigma_range_km[0]  # the pull matters at the clean sigma
     assert err <= 2 * res_wide.sigma_range_km[0]
+
+
+# -- tentative blobs (differencing's streak parts that point at a saturated star) ------------
+
+
+def _tentative(blobs, flags):
+    return dataclasses.replace(blobs, tentative=np.asarray(flags, bool))
+
+
+def test_a_tentative_blob_is_ranged_beside_a_confirmed_one(paper_stereo_rig):
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    res = match_pair(_blobs([(l0, l1)]), _tentative(_blobs([(r0, r1)]), [True]), rig["cam_l"],
+                     rig["o_l"], rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["detection"]
+    assert abs(res.range_left_km[0] - np.linalg.norm(X - rig["o_l"])) < 0.5
+
+
+def test_two_tentative_blobs_are_never_a_couple(paper_stereo_rig):
+    rig = paper_stereo_rig
+    (l0, l1), (r0, r1) = _streak(rig, rig["target"], _rig_velocity(rig, 30.0))
+    res = match_pair(_tentative(_blobs([(l0, l1)]), [True]),
+                     _tentative(_blobs([(r0, r1)]), [True]), rig["cam_l"], rig["o_l"],
+                     rig["cam_r"], rig["o_r"])
+    assert list(res.outcome) == ["both tentative"]
+
+
+def test_a_star_artifact_is_not_matched_to_a_blob_at_the_same_star(paper_stereo_rig):
+    """A star is at infinite range: the range gate starts the epipolar segment of its place in
+    one image some 57 px (this rig) from its place in the other, so a blob there triangulates
+    beyond the gate."""
+    from geometry import epipolar_segment
+
+    rig = paper_stereo_rig
+    o_l = rig["o_l"]
+    u = (rig["target"] - o_l) / np.linalg.norm(rig["target"] - o_l)
+    star = o_l + 1e12 * u
+    xl, yl, _ = rig["cam_l"].project_points(star, o_l)
+    xr, yr, _ = rig["cam_r"].project_points(star, rig["o_r"])
+    seg = epipolar_segment(rig["cam_l"], o_l, np.atleast_1d(xl), np.atleast_1d(yl),
+                           rig["cam_r"], rig["o_r"], 15000.0, 50000.0)
+    gap = np.hypot(*(np.vstack([seg.start, seg.end]) - [float(xr), float(yr)]).T)
+    assert gap.min() > 40.0
+    # a spike from the star in the left image, a short blob on the star in the right one
+    spike = _tentative(_blobs([((xl + 6, yl + 2), (xl + 26, yl + 8))]), [True])
+    blob = _blobs([((xr - 4, yr - 1), (xr + 4, yr + 1))])
+    res = match_pair(spike, blob, rig["cam_l"], o_l, rig["cam_r"], rig["o_r"])
+    assert len(res.detections) == 0
+
+
+def test_a_confirmed_blob_is_assigned_before_a_tentative_one(paper_stereo_rig):
+    """Two right blobs compete for one left streak: the tentative one lies exactly on the
+    left streak's epipolar line, the confirmed one 0.5 px beside it; the confirmed one wins."""
+    rig = paper_stereo_rig
+    X = rig["target"]
+    (l0, l1), (r0, r1) = _streak(rig, X, _rig_velocity(rig, 30.0))
+    shift = np.array([0.3, 0.4])
+    right = _blobs([(r0, r1), (tuple(np.add(r0, shift)), tuple(np.add(r1, shift)))])
+    res = match_pair(_blobs([(l0, l1)]), _tentative(right, [True, False]), rig["cam_l"],
+                     rig["o_l"], rig["cam_r"], rig["o_r"])
+    det = res.detections
+    assert len(det) == 1 and res.j[det[0]] == 1
+    assert set(res.outcome) == {"detection", "outcompeted"}

@@ -94,10 +94,7 @@ def cases() -> list[Case]:
 
 #: Cases whose end-to-end figures miss the acceptance for a reason upstream of this stage
 #: (measured; the stereo-only figures of these cases still pass).
-UPSTREAM = {
-    "short seed 7 noisy sky": "differencing gives no right candidate for Molniya 1-91 in pair "
-                              "37 (41 DNU): 3/4 frames > 20 DNU",
-}
+UPSTREAM: dict[str, str] = {}
 
 
 def simulated(case: Case, cache: Path) -> Archive:

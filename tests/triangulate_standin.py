@@ -147,7 +147,7 @@ def _blob(pair_id, side, frame, bid, q0, q1, rng, edge, noise_px, brightness):
             "mean_dnu": brightness, "peak_dnu": brightness * 1.5,
             "bbox_x0": int(min(q0[0], q1[0]) - 2), "bbox_y0": int(min(q0[1], q1[1]) - 2),
             "bbox_x1": int(max(q0[0], q1[0]) + 2), "bbox_y1": int(max(q0[1], q1[1]) + 2),
-            "touches_edge": bool(edge)}
+            "touches_edge": bool(edge), "tentative": False}
 
 
 def write_standin_candidates(archive: Archive, night: str, *, seed: int = 0,

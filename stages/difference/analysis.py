@@ -120,7 +120,12 @@ def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DetectParams, *,
     """Eq. 16-21 on one foreground/background, then components, merging and measurement.
 
     ``region`` (an :class:`AffineRegion` or :class:`MaskRegion`) says which foreground pixels
-    have a background counterpart; the others are never candidates.
+    have a background counterpart; the others are never candidates. With
+    ``params.saturation_rescue``, the
+    radial components that are parts of a streak passing near a saturated star (and the
+    fragments cut off it) are kept as *tentative* objects (``tentative`` column), for the
+    stereo match to confirm (:meth:`~.saturation.SaturatedStars.rescue`); without, they are
+    dropped with the stars' artifacts.
     """
     levels = levels_for(fg, bg, params)
     xs, ys, d = candidate_pixels(fg, bg, levels, params)
@@ -135,15 +140,28 @@ def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DetectParams, *,
         images = {"foreground": fg, "background": bg, "candidates": (xs.copy(), ys.copy())}
     labels = label_pixels(xs, ys)
     big = np.bincount(labels, minlength=1)[labels] >= min_pixels if len(labels) else labels > 0
-    xs, ys, d, labels = xs[big], ys[big], d[big], labels[big]
-    if sat is not None and len(xs):
-        art = sat.radial_components(xs, ys, labels, d)
-        xs, ys, d, labels = xs[~art], ys[~art], d[~art], labels[~art]
+    tentative = np.zeros(len(xs), bool)
+    links: list = []
+    if sat is not None and big.any():
+        star_of = np.full(int(labels.max()) + 1, -1, np.int64)
+        got = sat.radial_stars(xs[big], ys[big], labels[big], d[big])
+        star_of[:len(got)] = got
+        art = big & (star_of[labels] >= 0)
+        if params.saturation_rescue:
+            tentative, links = sat.rescue(xs, ys, labels, d, big, star_of, merge_distance_px,
+                                          params.saturation_fragment_px,
+                                          params.saturation_radial_tol_px)
+        keep_px = (big & ~art) | tentative
+    else:
+        keep_px = big
+    xs, ys, d, labels = xs[keep_px], ys[keep_px], d[keep_px], labels[keep_px]
+    tentative = tentative[keep_px]
     if keep_images:
         images["kept"] = (xs.copy(), ys.copy())
+        images["tentative"] = (xs[tentative].copy(), ys[tentative].copy())
     if len(xs) == 0:
         return SideResult(empty_objects(), int(keep.sum()), region.fraction(), images)
-    obj = group_fragments(xs, ys, labels, merge_distance_px)
+    obj = group_fragments(xs, ys, labels, merge_distance_px, links)
     near = region.boundary_distance(xs, ys) <= edge_reach_px
-    table = measure_objects(xs, ys, d, obj, labels, near)
+    table = measure_objects(xs, ys, d, obj, labels, near, tentative)
     return SideResult(table, int(keep.sum()), region.fraction(), images)

@@ -20,7 +20,8 @@ __all__ = ["label_pixels", "group_fragments", "measure_objects", "BLOB_COLUMNS"]
 #: Columns of one side's objects (the ``candidates`` artifact without pair/side/frame ids).
 BLOB_COLUMNS = ["blob_id", "n_px", "n_fragments", "x_px", "y_px", "xw_px", "yw_px", "angle_deg",
                 "x0_px", "y0_px", "x1_px", "y1_px", "length_px", "width_px", "mean_dnu",
-                "peak_dnu", "bbox_x0", "bbox_y0", "bbox_x1", "bbox_y1", "touches_edge"]
+                "peak_dnu", "bbox_x0", "bbox_y0", "bbox_x1", "bbox_y1", "touches_edge",
+                "tentative"]
 
 
 def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -58,23 +59,30 @@ def label_pixels(xs: np.ndarray, ys: np.ndarray, connectivity: int = 8) -> np.nd
 
 
 def group_fragments(xs: np.ndarray, ys: np.ndarray, labels: np.ndarray,
-                    merge_distance_px: float) -> np.ndarray:
-    """Merge components whose pixels come within ``merge_distance_px`` of each other.
+                    merge_distance_px: float, links=()) -> np.ndarray:
+    """Merge components whose pixels come within ``merge_distance_px`` of each other, and the
+    components of each pair of labels in ``links`` (parts of one streak farther apart).
 
     Returns, per pixel, the index of its object (0..G-1, in order of first appearance of the
-    component labels). A distance of 0 merges nothing.
+    component labels). A distance of 0 (and no links) merges nothing.
     """
     labels = np.asarray(labels, np.int64)
     if len(labels) == 0:
         return labels
     _, comp = np.unique(labels, return_inverse=True)
     ncomp = int(comp.max()) + 1
+    uniq = np.unique(labels)
+    li = np.searchsorted(uniq, [a for a, b in links if a in uniq and b in uniq]).astype(np.int64)
+    lj = np.searchsorted(uniq, [b for a, b in links if a in uniq and b in uniq]).astype(np.int64)
     if merge_distance_px > 0 and ncomp > 1:
         tree = cKDTree(np.column_stack([xs, ys]).astype(float))
         pairs = tree.query_pairs(float(merge_distance_px), output_type="ndarray")
         ci, cj = comp[pairs[:, 0]], comp[pairs[:, 1]]
         other = ci != cj
-        group = _components(ncomp, ci[other], cj[other])
+        group = _components(ncomp, np.concatenate([ci[other], li]),
+                            np.concatenate([cj[other], lj]))
+    elif len(li):
+        group = _components(ncomp, li, lj)
     else:
         group = np.arange(ncomp)
     return group[comp]
@@ -85,7 +93,8 @@ def _group_sum(g, values, n):
 
 
 def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.ndarray,
-                    fragments: np.ndarray, near_edge: np.ndarray) -> pd.DataFrame:
+                    fragments: np.ndarray, near_edge: np.ndarray,
+                    tentative: np.ndarray | None = None) -> pd.DataFrame:
     """Per object: size, centroids, principal (elongation) axis, brightness, bounding box.
 
     Parameters
@@ -96,6 +105,9 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
     fragments : component label per pixel (to count the fragments of each object).
     near_edge : per pixel, True within reach of the image edge or of the region with no
         warped counterpart.
+    tentative : per pixel, True where a saturated star's artifact filter kept it only
+        tentatively (:meth:`~.saturation.SaturatedStars.rescue`); an object with any such
+        pixel is ``tentative``: the stereo match accepts it only beside a confirmed one.
 
     The axis is the principal axis of the pixel set (second moments about the pixels' mean);
     ``angle_deg`` is measured from +x toward +y in (-90, 90]; the endpoints are where the axis
@@ -150,6 +162,8 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
     np.maximum.at(bx1, g, xi)
     np.maximum.at(by1, g, yi)
     edge = np.bincount(g, weights=np.asarray(near_edge, float), minlength=G) > 0
+    tent = (np.bincount(g, weights=np.asarray(tentative, float), minlength=G) > 0
+            if tentative is not None else np.zeros(G, bool))
     nfrag = np.array([len(np.unique(fragments[g == k])) for k in range(G)])
     angle = np.degrees(theta)
     angle = np.where(angle <= -90.0, angle + 180.0, angle)
@@ -163,7 +177,7 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
         "length_px": tmax - tmin, "width_px": np.sqrt(12.0 * lam_minor),
         "mean_dnu": _group_sum(g, d, G) / n, "peak_dnu": peak,
         "bbox_x0": bx0, "bbox_y0": by0, "bbox_x1": bx1, "bbox_y1": by1,
-        "touches_edge": edge,
+        "touches_edge": edge, "tentative": tent,
     })
     table = table.sort_values(["n_px", "y_px", "x_px"], ascending=[False, True, True],
                               kind="stable").reset_index(drop=True)

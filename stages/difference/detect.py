@@ -62,6 +62,8 @@ class DetectParams:
     saturation_link_px: float = 12.0
     saturation_zone_scale: float = 0.3
     saturation_flat_frac: float = 0.9
+    saturation_rescue: bool = True
+    saturation_fragment_px: int = 4
     saturation_counterpart_frac: float = 0.4
     saturation_counterpart_px: int = 3
 

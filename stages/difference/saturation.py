@@ -33,6 +33,14 @@ A satellite that passes beside a bright star keeps all of its pixels except thos
 one whose streak starts at a bright star's core and points away from it is lost (rare), and so
 are a saturated satellite's pixels within ``saturation_link_px`` of a saturated star's (they
 join the star's group).
+
+Some radial components are parts of a streak all the same, and the shape of the other pixels
+about them says so (:meth:`SaturatedStars.rescue`): a streak passing a few px beside a star is
+cut by the star's mask into a piece that happens to point at the core and a remnant under the
+size filter, which together miss the core; the two halves of a streak across the star lie on
+one line through the core, the far one kept. Those are kept *tentatively* (the ``tentative``
+column of ``candidates``): the stereo match takes them only beside a confirmed blob of the
+other image. A star is at infinite range, out of the range gate, so its artifacts find none.
 """
 
 from __future__ import annotations
@@ -90,24 +98,38 @@ class SaturatedStars:
         spike or a bleed trail fades away from the core, a satellite streak that crosses the
         star does not (its surface brightness is the same along its length).
         """
+        g = np.asarray(labels, np.int64)
+        if len(g) == 0:
+            return np.zeros(0, bool)
+        return self.radial_stars(xs, ys, g, values)[g] >= 0
+
+    def radial_stars(self, xs, ys, labels, values=None) -> np.ndarray:
+        """Per component label (0..max label): the star it is an artifact of, or -1 (see
+        :meth:`radial_components`)."""
         xs = np.asarray(xs, float)
         ys = np.asarray(ys, float)
-        if len(self) == 0 or len(xs) == 0:
-            return np.zeros(len(xs), bool)
         g = np.asarray(labels, np.int64)
+        if len(g) == 0:
+            return np.zeros(0, np.int64)
         G = int(g.max()) + 1
-        n = np.maximum(np.bincount(g, minlength=G), 1).astype(float)  # labels may have gaps
-        mx = np.bincount(g, xs, G) / n
-        my = np.bincount(g, ys, G) / n
-        dx, dy = xs - mx[g], ys - my[g]
-        cxx = np.bincount(g, dx * dx, G) / n
-        cyy = np.bincount(g, dy * dy, G) / n
-        cxy = np.bincount(g, dx * dy, G) / n
-        theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
-        half = 0.5 * (cxx + cyy)
-        rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
-        elongated = (half + rad) > 4.0 * np.clip(half - rad, 0, None)
+        out = np.full(G, -1, np.int64)
+        if len(self) == 0:
+            return out
+        mx, my, theta, elongated = _moments(xs, ys, g, G)
         # which star each component starts at: its pixels' nearest saturated pixels
+        hit, star = self._starts(xs, ys)
+        for comp, k in sorted(set(zip(g[hit].tolist(), star[hit].tolist(), strict=True))):
+            if not elongated[comp]:
+                out[comp] = k
+                continue
+            if self._across(k, mx[comp], my[comp], theta[comp]) <= (
+                    self.radius[k] + self.radial_tol_px) and not self._flat(
+                    xs, ys, g, comp, k, values):
+                out[comp] = k
+        return out
+
+    def _starts(self, xs, ys) -> tuple[np.ndarray, np.ndarray]:
+        """Per pixel: is it in a star's zone (see the module), and that star (-1: none)."""
         r3 = self.radius ** 3
         reach = self.grow_px + self.gap_px + self.zone_scale * float(r3.max())
         hit, star = self._nearest(xs, ys, reach)
@@ -117,17 +139,94 @@ class SaturatedStars:
             dist[hit] = d
         zone = self.grow_px + self.gap_px + self.zone_scale * r3
         hit &= dist <= zone[np.maximum(star, 0)]
-        bad = np.zeros(G, bool)
-        for comp, k in set(zip(g[hit].tolist(), star[hit].tolist(), strict=True)):
-            if not elongated[comp]:
-                bad[comp] = True
-                continue
-            ox, oy = self.centre[k, 0] - mx[comp], self.centre[k, 1] - my[comp]
-            across = abs(ox * np.sin(theta[comp]) - oy * np.cos(theta[comp]))
-            if across <= self.radius[k] + self.radial_tol_px and not self._flat(
-                    xs, ys, g, comp, k, values):
-                bad[comp] = True
-        return bad[g]
+        return hit, np.where(hit, star, -1)
+
+    def _across(self, k: int, mx: float, my: float, theta: float) -> float:
+        """Distance of star ``k``'s centre from the line through (mx, my) at angle theta."""
+        ox, oy = self.centre[k, 0] - mx, self.centre[k, 1] - my
+        return float(abs(ox * np.sin(theta) - oy * np.cos(theta)))
+
+    def rescue(self, xs, ys, labels, values, big, star_of, merge_px: float,
+               fragment_px: int, along_tol_px: float,
+               along_turn_deg: float = 30.0) -> tuple[np.ndarray, list]:
+        """The parts of satellite streaks among the radial components, to keep tentatively.
+
+        ``xs, ys, labels, values``: every candidate pixel (before the size filter), ``big``
+        per pixel: its component passed the size filter; ``star_of`` per label: the star a
+        big component is an artifact of (:meth:`radial_stars`) or -1. A radial component is
+        a part of a streak that passes near the star, not an artifact, when
+
+        - *beside the star*: with the fragments of at least ``fragment_px`` pixels that the
+          size filter dropped within ``merge_px`` of it (the star's mask cut the streak there),
+          it is elongated and its axis misses the core (by more than the core radius plus
+          ``radial_tol_px``): the piece alone pointed at the core by chance;
+        - *across the star*: a kept component on the far side of the star starts at the star
+          too, its axis passes by the core as the piece's does (within the core radius plus
+          ``radial_tol_px``) and within ``along_tol_px`` of the piece's pixel mean, and the
+          two axes agree within ``along_turn_deg``: the two halves of a streak through the
+          core (the flat test could not tell, see :meth:`radial_components`).
+
+        Returns (per pixel: rescued, i.e. kept although a radial component or a dropped
+        fragment; the (piece, far half) label pairs to merge into one object). Neither is a
+        proof: these pixels are tentative, for the stereo match to confirm.
+        """
+        xs = np.asarray(xs, float)
+        ys = np.asarray(ys, float)
+        g = np.asarray(labels, np.int64)
+        rescued = np.zeros(len(g), bool)
+        links: list[tuple[int, int]] = []
+        radial = np.flatnonzero(star_of >= 0)
+        if len(radial) == 0:
+            return rescued, links
+        G = int(g.max()) + 1
+        size = np.bincount(g, minlength=G)
+        mx, my, theta, elongated = _moments(xs, ys, g, G)
+        small = ~big & (size[g] >= max(int(fragment_px), 1))
+        small_tree = cKDTree(np.column_stack([xs[small], ys[small]])) if small.any() else None
+        small_idx = np.flatnonzero(small)
+        # kept big components that start at a star: candidate far halves
+        kept = big & (star_of[g] < 0)
+        hit, star = self._starts(xs, ys)
+        far = {}
+        for comp, k in sorted(set(zip(g[kept & hit].tolist(), star[kept & hit].tolist(),
+                                      strict=True))):
+            if elongated[comp]:
+                far.setdefault(k, []).append(comp)
+        for comp in radial.tolist():
+            k = int(star_of[comp])
+            mine = g == comp
+            # beside the star: the piece and the remnants the size filter dropped
+            if small_tree is not None:
+                near = small_tree.query_ball_point(
+                    np.column_stack([xs[mine], ys[mine]]), float(merge_px))
+                frag = np.unique(g[small_idx[np.unique(np.concatenate(
+                    [np.asarray(n, np.int64) for n in near]))]]) if len(near) else []
+                if len(frag):
+                    union = mine | np.isin(g, frag)
+                    ux, uy = xs[union], ys[union]
+                    one = np.zeros(len(ux), np.int64)
+                    umx, umy, uth, uel = _moments(ux, uy, one, 1)
+                    if uel[0] and self._across(k, umx[0], umy[0], uth[0]) > (
+                            self.radius[k] + self.radial_tol_px):
+                        rescued |= union
+                        continue
+            # across the star: the far half of the same streak
+            for other in far.get(k, []):
+                side_a = ((mx[comp] - self.centre[k, 0]) * np.cos(theta[other])
+                          + (my[comp] - self.centre[k, 1]) * np.sin(theta[other]))
+                side_b = ((mx[other] - self.centre[k, 0]) * np.cos(theta[other])
+                          + (my[other] - self.centre[k, 1]) * np.sin(theta[other]))
+                off = abs((mx[comp] - mx[other]) * np.sin(theta[other])
+                          - (my[comp] - my[other]) * np.cos(theta[other]))
+                turn = abs(np.sin(theta[comp] - theta[other]))
+                through = self._across(k, mx[other], my[other], theta[other]) <= (
+                    self.radius[k] + self.radial_tol_px)
+                if (side_a * side_b < 0 and off <= along_tol_px and through
+                        and turn <= np.sin(np.radians(along_turn_deg))):
+                    rescued |= mine
+                    links.append((comp, other))
+                    break
+        return rescued, links
 
     def _flat(self, xs, ys, g, comp: int, k: int, values) -> bool:
         """Is component ``comp`` as bright far from star ``k`` as near it (a streak)?"""
@@ -142,6 +241,23 @@ class SaturatedStars:
         if near.all() or not near.any():
             return False
         return bool(np.mean(v[~near]) >= self.flat_frac * np.mean(v[near]))
+
+
+def _moments(xs, ys, g, G):
+    """Per component: pixel mean, principal axis angle, and elongated (major second moment
+    over four times the minor)."""
+    n = np.maximum(np.bincount(g, minlength=G), 1).astype(float)  # labels may have gaps
+    mx = np.bincount(g, xs, G) / n
+    my = np.bincount(g, ys, G) / n
+    dx, dy = xs - mx[g], ys - my[g]
+    cxx = np.bincount(g, dx * dx, G) / n
+    cyy = np.bincount(g, dy * dy, G) / n
+    cxy = np.bincount(g, dx * dy, G) / n
+    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+    half = 0.5 * (cxx + cyy)
+    rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
+    elongated = (half + rad) > 4.0 * np.clip(half - rad, 0, None)
+    return mx, my, theta, elongated
 
 
 def _densest(xs: np.ndarray, ys: np.ndarray, group: np.ndarray, K: int) -> np.ndarray:

@@ -81,6 +81,15 @@ class DifferenceConfig:
         0.9, "a radial component is a satellite crossing the star, not a spike or a bleed "
              "trail, when its far half is at least this fraction as bright as its near half "
              "(artifacts fade away from the core); 0: every radial component is an artifact")
+    saturation_rescue: bool = param(
+        True, "keep a radial component tentatively (candidates.tentative, for the stereo "
+              "match to confirm) when it is a part of a streak passing the star: with the "
+              "fragments the size filter dropped beside it its axis misses the core, or a kept "
+              "component on the far side of the star continues its line (then both are one "
+              "object); False: drop every radial component")
+    saturation_fragment_px: int = param(4, "... fragments of at least this many pixels (a "
+                                           "streak's are as wide as its profile; noise hits "
+                                           "are 1-2 px) [px]")
     saturation_counterpart_frac: float = param(
         0.4, "a saturated group is a star only if the background (the other frame warped, "
              "eq. 15) reaches this fraction of the saturation level near its core; a "
@@ -118,6 +127,8 @@ class DifferenceConfig:
             saturation_link_px=self.saturation_link_px,
             saturation_zone_scale=self.saturation_zone_scale,
             saturation_flat_frac=self.saturation_flat_frac,
+            saturation_rescue=self.saturation_rescue,
+            saturation_fragment_px=self.saturation_fragment_px,
             saturation_counterpart_frac=self.saturation_counterpart_frac,
             saturation_counterpart_px=self.saturation_counterpart_px)
 
@@ -371,7 +382,9 @@ class DifferenceStage(Stage):
     """Satellite candidates by left/right (or running-average) difference analysis."""
 
     name = "difference"
-    version = "4"  # 3: mirrored star transforms; 4: streaks that cross a saturated star
+    # 3: mirrored star transforms; 4: streaks that cross a saturated star; 5: tentative
+    # candidates (streak parts near a saturated star that its artifact filter would drop)
+    version = "5"
     inputs = {
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "per frame: did star matching succeed"),

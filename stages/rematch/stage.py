@@ -85,7 +85,7 @@ class RematchStage(Stage):
     """Cold star re-match and one re-differencing of each pair with too many candidates."""
 
     name = "rematch"
-    version = "2"
+    version = "3"  # 3: difference v5 for the retried pairs (tentative candidates)
     inputs = {
         "manifest": Connection("night_manifest", "the cameras' focal lengths",
                                prerequisite=True),

@@ -17,6 +17,18 @@ Beyond the paper, a couple must also pass: the epipolar line actually crosses th
 motion seen from two stations a few tens of km apart), and the triangulated range lies in the
 gate seen from both directions.
 
+Tentative blobs. Differencing keeps, tentatively, the parts of streaks that point at a
+saturated star's core as its spikes and bleed trails do (``candidates.tentative``). A star is
+at infinite range: its place in the other image is where a left ray meets the right image at
+infinity, and the range gate starts its epipolar segment well away from there (the paper's
+stations, 36 km apart: the 50,000 km end lies 30-58 px from the star's place, the 15,000 km
+end 100-194 px, the shorter figures at low elevation east or west), so a star's artifact in
+one image and a blob at the star in the other triangulate beyond the gate unless that blob
+reaches tens of px along the epipolar line, and two artifacts of one star (both tentative) are
+never a couple. A tentative blob is accepted only as the whole counterpart of a confirmed blob
+(every check above, symmetric, no part-of-a-streak relaxation); where it competes with a
+confirmed blob, the confirmed couple is assigned first.
+
 Uncertainty. The range error is the disparity error along the epipolar line times
 d range / d disparity. For the axis match the disparity error is the perpendicular position
 error of the two axes (blob fit ``sigma_axis_px`` and calibration ``sigma_cal``) over
@@ -127,6 +139,9 @@ class Blobs:
     # the axis (px) and its axis direction (rad); see :func:`blob_uncertainty`
     sig_perp: np.ndarray | None = None
     sig_angle: np.ndarray | None = None
+    # kept by differencing only tentatively (a streak part pointing at a saturated star, like
+    # its spikes): matched only to a confirmed blob (None: none is tentative)
+    tentative: np.ndarray | None = None
 
     @classmethod
     def from_frame(cls, df, centroid: str = "geometric", uncertainty: bool = True) -> Blobs:
@@ -146,10 +161,13 @@ class Blobs:
         if uncertainty:
             perp, ang = blob_uncertainty(df.n_px.to_numpy(float), width, length,
                                          df.touches_edge.to_numpy(bool))
+        tentative = (df.tentative.to_numpy(bool) if "tentative" in df.columns
+                     else np.zeros(len(df), bool))
         return cls(df.blob_id.to_numpy(np.int64), x, y, np.cos(a), np.sin(a),
                    df.x0_px.to_numpy(float), df.y0_px.to_numpy(float),
                    df.x1_px.to_numpy(float), df.y1_px.to_numpy(float), length, width,
-                   df.touches_edge.to_numpy(bool), df.mean_dnu.to_numpy(float), perp, ang)
+                   df.touches_edge.to_numpy(bool), df.mean_dnu.to_numpy(float), perp, ang,
+                   tentative)
 
     def perp(self, p: MatchParams) -> np.ndarray:
         """1-sigma position across the axis (px) of each blob's centroid."""
@@ -160,6 +178,11 @@ class Blobs:
     def angle(self) -> np.ndarray:
         """1-sigma direction of each blob's axis (rad; 0 with the constant model)."""
         return self.sig_angle if self.sig_angle is not None else np.zeros(len(self))
+
+    def is_tentative(self) -> np.ndarray:
+        if self.tentative is None:
+            return np.zeros(len(self), bool)
+        return np.asarray(self.tentative, bool)
 
     def __len__(self) -> int:
         return len(self.x)
@@ -401,6 +424,13 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     # to the other centroid: a different point of the track; such couples stay symmetric)
     axis_any = lr.use_axis[i, j] | rl.use_axis[j, i]
     partial = (clipped | ((ratio < p.partial_ratio) & axis_any)) & ~lr.short[i, j]
+    # a tentative blob (differencing kept it although it points at a saturated star like the
+    # star's spikes) is taken only as the whole of a confirmed blob's streak: never as a part
+    # of one (the loosest of the checks), never with another tentative one (a star's
+    # artifacts in both images)
+    tent_l, tent_r = left.is_tentative()[i], right.is_tentative()[j]
+    tentative = tent_l | tent_r
+    partial &= ~tentative
     tol_ov = p.max_overlay_px + 3 * np.hypot(sl, sr)
     overlay_ok = _overlay(left, right, i, j, lr.elong_a, lr.elong_b, cam_l, o_l, cam_r, o_r,
                           rng1, tol_ov, p, contain=partial)
@@ -409,6 +439,7 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     bright = lr.bright_ok[i, j]
     angle = np.where(partial, lr.angle_tight_ok[i, j], lr.angle_ok[i, j])
     checks = [
+        (tent_l & tent_r, "both tentative"),
         (~lr.crosses[i, j], "epipolar line misses the right blob"),
         (~(angle & bright & (lr.length_ok[i, j] | partial)), "orientation or length differ"),
         (~in_gate, "range out of gate"),
@@ -464,7 +495,8 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
         cost[i[ok], j[ok]] = (lr.cross[i[ok], j[ok]] + rl.cross[j[ok], i[ok]]
                               + 0.01 * (lr.seg_dist[i[ok], j[ok]] + rl.seg_dist[j[ok], i[ok]])
                               + np.where(partial[ok], 1.0, np.abs(rng1[ok] - rng2[ok])
-                                         / np.maximum(tol[ok], 1e-9)))
+                                         / np.maximum(tol[ok], 1e-9))
+                              + np.where(tentative[ok], 2.0, 0.0))  # the confirmed first
         rows, cols = linear_sum_assignment(cost)
         chosen = {(r, c) for r, c in zip(rows, cols, strict=True) if cost[r, c] < _BIG}
         for k in ok:

@@ -121,7 +121,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "9"
+    version = "10"  # 10: tentative candidates (a confirmed partner, whole, never two)
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
