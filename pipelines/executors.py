@@ -73,11 +73,12 @@ class DaskExecutor:
         self.workers = max(len(client.scheduler_info().get("workers", {})), 1)
 
     def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+        """Submit every call now (the cluster starts on them while the caller does something
+        else) and return an iterator over the results as they complete."""
         from distributed import as_completed
 
         futures = [self.client.submit(fn, *args, pure=False) for args in calls]
-        for future in as_completed(futures):
-            yield future.result()
+        return (future.result() for future in as_completed(futures))
 
     def close(self) -> None:
         if self._owns:
@@ -145,6 +146,10 @@ class LocalClusterExecutor(DaskExecutor):
                              "distributed.admin.system-monitor.interval": "2s",
                              "distributed.worker.memory.monitor-interval": "1s",
                              "distributed.scheduler.work-stealing-interval": "500ms",
+                             # one task per worker at a time: with the default 1.1 a worker
+                             # holds a second task while another worker runs dry at the end
+                             # of a stage (a calibrate run is ~0.7 s)
+                             "distributed.scheduler.worker-saturation": 1.0,
                              "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None})
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                    processes=True, dashboard_address=None,

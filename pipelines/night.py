@@ -7,6 +7,7 @@ nights' stages keep every worker busy. A failing night is recorded and the other
 from __future__ import annotations
 
 import logging
+import queue
 import sys
 import threading
 import time
@@ -18,7 +19,7 @@ from typing import Any
 from schemas import Archive, ContractError, get_artifact, read_table
 from stages.base import Stage
 
-from .runner import RunResult, run_stage, stage_order
+from .runner import RunResult, _producers, run_stage, stage_dependencies, stage_order
 
 __all__ = ["NightReport", "run_nights", "night_summary", "Progress"]
 
@@ -115,11 +116,8 @@ def _run_one(archive: Archive, night: str, stages: list[type[Stage]], configs: d
         root.setLevel(logging.INFO)
     try:
         log.info("night %s: running %s", night, ", ".join(s.name for s in stages))
-        for cls in stages:
-            stage = cls(configs.get(cls.name))
-            result = run_stage(stage, archive, night, force=force, executor=executor,
-                               progress=progress)
-            report.results.append(result)
+        report.results = _run_stages(archive, night, stages, configs, force, executor,
+                                     progress)
         report.summary = night_summary(archive, night)
     except (ContractError, OSError, ValueError, KeyError, RuntimeError) as exc:
         report.error = f"{type(exc).__name__}: {exc}"
@@ -129,6 +127,82 @@ def _run_one(archive: Archive, night: str, stages: list[type[Stage]], configs: d
         root.removeHandler(handler)
         handler.close()
     return report
+
+
+def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs: dict,
+                force: bool, executor, progress) -> list[RunResult]:
+    """Run ``stages`` (in dependency order) on one night; their results in that order.
+
+    With a cluster, a stage may start beside others once the stages it reads from have
+    finished: ``pair`` (driver work, reading every header) runs while the workers calibrate,
+    instead of while they wait for the next stage. The driver's own work is serial (one
+    interpreter), so a stage starts only while every running stage has sent its units and
+    just waits for the workers; ready stages go in the given order (``calibrate`` before
+    ``pair``). Without a cluster, in order, one at a time. The first error stops new stages
+    and is raised once the running ones have finished (their outputs and records stay valid).
+    """
+    events: queue.Queue = queue.Queue()
+    producers = _producers()
+    names = {cls.name for cls in stages}
+
+    def one(cls: type[Stage]) -> None:
+        _current.night = night  # this thread's log lines go to the night's log
+        # stages of this run, run (or found current) before this one: no need to check them
+        upstream = {producers.get(c.artifact) for c in cls.inputs.values()} - {None, cls.name}
+        try:
+            result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
+                               executor=executor, progress=progress,
+                               dispatched=lambda: events.put(("sent", cls.name, None)),
+                               upstream_checked=upstream <= names)
+        except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
+            events.put(("failed", cls.name, exc))
+        else:
+            events.put(("done", cls.name, result))
+
+    if getattr(executor, "workers", 1) <= 1 or len(stages) <= 1:
+        results = []
+        for cls in stages:
+            one(cls)
+            kind, _, value = events.get()
+            while kind == "sent":
+                kind, _, value = events.get()
+            if kind == "failed":
+                raise value
+            results.append(value)
+        return results
+    deps = stage_dependencies(stages)
+    todo = [cls for cls in stages]
+    done: dict[str, RunResult] = {}
+    running: dict[str, bool] = {}  # stage -> whether it has sent its units
+    error: BaseException | None = None
+    threads = []
+    while todo or running:
+        while error is None and todo and all(running.values()):
+            ready = [cls for cls in todo if all(d in done for d in deps[cls.name])]
+            if not ready:
+                break
+            todo.remove(ready[0])
+            running[ready[0].name] = False
+            t = threading.Thread(target=one, args=(ready[0],), name=f"{night}-{ready[0].name}",
+                                 daemon=True)
+            t.start()
+            threads.append(t)
+        if not running:
+            break
+        kind, name, value = events.get()
+        if kind == "sent":
+            running[name] = True
+            continue
+        del running[name]
+        if kind == "failed":
+            error = error or value
+        else:
+            done[name] = value
+    for t in threads:
+        t.join()
+    if error is not None:
+        raise error
+    return [done[cls.name] for cls in stages]
 
 
 def run_nights(archive: Archive, nights: list[str], *, stages: list[type[Stage]] | None = None,

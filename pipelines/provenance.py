@@ -150,8 +150,22 @@ def file_record(archive_root: Path, artifact: str, data_id: dict[str, str],
                 path: Path) -> FileRecord:
     """One file: artifact type, data id, path relative to the root, sha256, size."""
     return {"artifact": artifact, "data_id": dict(sorted(data_id.items())),
-            "path": Path(path).resolve().relative_to(archive_root.resolve()).as_posix(),
+            "path": _resolved(Path(path)).relative_to(_resolved_dir(str(archive_root)))
+            .as_posix(),
             "sha256": content_hash(path, archive_root), "size": Path(path).stat().st_size}
+
+
+def _resolved(path: Path) -> Path:
+    """``path.resolve()`` with its folder's resolution remembered: a night's records list
+    thousands of files in a few folders, and resolving each one stats every component."""
+    if path.is_symlink():
+        return path.resolve()
+    return _resolved_dir(str(path.parent)) / path.name
+
+
+@functools.lru_cache(maxsize=4096)
+def _resolved_dir(folder: str) -> Path:
+    return Path(folder).resolve()
 
 
 @functools.cache

@@ -9,6 +9,7 @@ of the previous run that this run did not write are removed, and the new record 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -17,6 +18,7 @@ import logging
 import os
 import pickle
 import shutil
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -42,8 +44,8 @@ from stages.base import STAGES, Stage, StageIO
 from . import provenance as prov
 from .executors import SerialExecutor, tune_worker_malloc
 
-__all__ = ["RunResult", "run_stage", "stage_order", "input_records", "ArchiveIO", "MissingInput",
-           "StaleInput", "check_producers_current"]
+__all__ = ["RunResult", "run_stage", "stage_order", "stage_dependencies", "input_records",
+           "ArchiveIO", "MissingInput", "StaleInput", "check_producers_current"]
 
 log = logging.getLogger("skyrange.runner")
 
@@ -73,16 +75,23 @@ def _producers() -> dict[str, str]:
     return out
 
 
-def stage_order(stages: Iterable[type[Stage]] | None = None) -> list[type[Stage]]:
-    """Stages sorted so that each runs after the stages whose outputs it reads."""
+def stage_dependencies(stages: Iterable[type[Stage]] | None = None) -> dict[str, list[str]]:
+    """For each stage, the stages among ``stages`` whose outputs it reads (optional inputs
+    too: a stage that reads an output when present must run after its producer)."""
     pool = {cls.name: cls for cls in (stages if stages is not None else STAGES.values())}
     produced = {}
     for cls in pool.values():
         for conn in cls.outputs.values():
             produced[conn.artifact] = cls.name
-    deps = {name: sorted({produced[c.artifact] for c in cls.inputs.values()
+    return {name: sorted({produced[c.artifact] for c in cls.inputs.values()
                           if c.artifact in produced and produced[c.artifact] != name})
             for name, cls in pool.items()}
+
+
+def stage_order(stages: Iterable[type[Stage]] | None = None) -> list[type[Stage]]:
+    """Stages sorted so that each runs after the stages whose outputs it reads."""
+    pool = {cls.name: cls for cls in (stages if stages is not None else STAGES.values())}
+    deps = stage_dependencies(pool.values())
     order, done, visiting = [], set(), set()
 
     def visit(name: str) -> None:
@@ -302,19 +311,35 @@ def external_changes(record: dict, archive: Archive) -> list[str]:
 
 def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False,
               out: Archive | None = None, record: bool = True, executor=None,
-              progress: Callable[[str, str, int, int], None] | None = None) -> RunResult:
+              progress: Callable[[str, str, int, int], None] | None = None,
+              dispatched: Callable[[], None] | None = None,
+              upstream_checked: bool = False) -> RunResult:
     """Run ``stage`` on ``night`` unless its outputs are current (or ``force``).
 
     ``out`` redirects the outputs (and the record) to another archive root: ``audit`` uses it to
     re-run into a temporary folder. A partitioned stage's units run on ``executor`` (serial by
-    default) and ``progress(night, stage, done, total)`` is called as they finish.
+    default) and ``progress(night, stage, done, total)`` is called as they finish;
+    ``dispatched()`` once they are all sent, when this thread only waits for the workers.
+    ``upstream_checked``: the stages that make this one's inputs have just been run (or found
+    current) by the caller, so :func:`check_producers_current` has nothing to find.
     """
     archive.night_dir(night)
+    started = time.time()
     target = out or archive
     params = _params(stage)
-    if out is None:
+    if out is None and not upstream_checked:
         check_producers_current(stage, archive, night)
-    _prefetch_hashes(stage, archive, night, executor)
+    io = ArchiveIO(stage, archive, night, out=target)
+    hashing = _prefetch_hashes(stage, archive, night, executor)
+    planned = None
+    if hashing is not None:
+        # New inputs, so the stage will almost surely run: plan its units (calibrate reads
+        # every frame header) while the workers hash, instead of leaving them idle after.
+        try:
+            _read_headers(io)
+            planned = (stage.units(io),)
+        finally:
+            _remember_hashes(hashing, archive)
     inputs = input_records(stage, archive, night)
     rec_path = target.provenance_path(night, stage.name)
     previous = prov.read_record(rec_path)
@@ -325,15 +350,13 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
             return RunResult(stage.name, night, "skipped", reason=why)
     rec_path.unlink(missing_ok=True)
     _sweep_temporaries(stage, target, night)
-    started = time.time()
-    io = ArchiveIO(stage, archive, night, out=target)
-    units = stage.units(io)
+    units = planned[0] if planned is not None else stage.units(io)
     unit_times: list[tuple[str, float, int]] = []
     if units is None:
         stage.run_night(io)
     else:
         unit_times = _run_units(stage, io, units, params, inputs, executor or SerialExecutor(),
-                                progress)
+                                progress, dispatched)
     written = sorted(set(io.written))
     if previous is not None and out is None:
         keep = {target.relative(r.path) for r in written}
@@ -369,26 +392,86 @@ def _hash_files(paths: tuple[str, ...]) -> list[tuple[str, tuple, str]]:
     return out
 
 
-def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor) -> None:
-    """Hash the inputs not hashed before on the cluster's workers, not one by one here: the
-    first run of a night must read every frame once for provenance (~8 ms a frame)."""
+def _read_headers(io: ArchiveIO) -> None:
+    """Parse the headers of the stage's input frames into this process's cache, while the
+    workers hash them: every stage that takes frames reads their headers (pair, catalog,
+    calibrate's plan), and the first of them would do it with the workers idle."""
+    for key, conn in io.stage.inputs.items():
+        if get_artifact(conn.artifact).storage != "fits":
+            continue
+        for ref in io.refs(key):
+            # a bad frame: the stage meets it again and says what is wrong
+            with contextlib.suppress(FrameError, OSError, ContractError):
+                io.read_header(ref).t_mid  # noqa: B018 - computed once, kept with the header
+
+
+def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor):
+    """Start hashing the inputs not hashed before on the cluster's workers, not one by one
+    here: the first run of a night must read every frame once for provenance (~8 ms a frame).
+    Returns the results to come (for :func:`_remember_hashes`), or None if nothing is sent."""
     workers = getattr(executor, "workers", 1)
     if executor is None or workers <= 1 or not getattr(executor, "ready", True):
-        return  # no cluster, or one still starting: hashing here overlaps its start
+        return None  # no cluster, or one still starting: hashing here overlaps its start
     try:
         refs = [r for rs in input_refs(stage, archive, night).values() for r in rs]
     except MissingInput:
-        return  # input_records says so, with the message
-    todo = sorted(str(r.path) for r in refs if not prov.known_hash(r.path, archive.root))
-    if len(todo) < 4 * workers:
-        return
-    size = -(-len(todo) // (4 * workers))
+        return None  # input_records says so, with the message
+    unknown = sorted(str(r.path) for r in refs if not prov.known_hash(r.path, archive.root))
+    # Stages that run side by side (pair and catalog both read every frame) share the work:
+    # files another stage is having hashed are waited for, not sent again.
+    with _INFLIGHT_LOCK:
+        waits = {id(e): e for p in unknown if (e := _INFLIGHT.get(p)) is not None}
+        todo = [p for p in unknown if p not in _INFLIGHT]
+        if len(todo) < 4 * workers:
+            todo = []
+        mine = threading.Event()
+        for p in todo:
+            _INFLIGHT[p] = mine
+    if not todo and not waits:
+        return None
+    size = -(-len(todo) // (4 * workers)) if todo else 1
     calls = [(tuple(todo[i:i + size]),) for i in range(0, len(todo), size)]
-    for batch in executor.map_unordered(_hash_files, calls):
-        for p, (ino, nbytes, mtime), digest in batch:
-            st = os.stat(p)
-            if (st.st_ino, st.st_size, st.st_mtime_ns) == (ino, nbytes, mtime):
-                prov.remember(Path(p), st, digest, archive.root)
+    try:
+        results = executor.map_unordered(_hash_files, calls) if calls else iter(())
+    except BaseException:
+        _release(todo, mine)
+        raise
+    return _Hashing(results, todo, mine, list(waits.values()))
+
+
+_INFLIGHT: dict[str, threading.Event] = {}
+_INFLIGHT_LOCK = threading.Lock()
+
+
+@dataclass
+class _Hashing:
+    """Hashes under way on the workers: this stage's, and other stages' it waits for."""
+
+    results: Any
+    todo: list[str]
+    done: threading.Event
+    waits: list[threading.Event]
+
+
+def _release(paths: list[str], event: threading.Event) -> None:
+    with _INFLIGHT_LOCK:
+        for p in paths:
+            if _INFLIGHT.get(p) is event:
+                del _INFLIGHT[p]
+    event.set()
+
+
+def _remember_hashes(hashing: _Hashing, archive: Archive) -> None:
+    try:
+        for batch in hashing.results:
+            for p, (ino, nbytes, mtime), digest in batch:
+                st = os.stat(p)
+                if (st.st_ino, st.st_size, st.st_mtime_ns) == (ino, nbytes, mtime):
+                    prov.remember(Path(p), st, digest, archive.root)
+    finally:
+        _release(hashing.todo, hashing.done)
+    for event in hashing.waits:
+        event.wait()
 
 
 def _sweep_temporaries(stage: Stage, target: Archive, night: str) -> None:
@@ -425,17 +508,37 @@ def _run_unit(stage: Stage, root: str, night: str, unit: str) -> tuple[str, Any]
     return unit, stage.run_unit(io, unit)
 
 
-def _run_batch(stage: Stage, root: str, night: str, units: tuple[str, ...]) -> list:
+def _run_batch(stage: Stage, root: str, night: str, units: tuple[str, ...],
+               parts: str | None = None) -> list:
     """Several units in one task: a task costs the scheduler ~10 ms, as much as a small unit.
-    Each comes back as (unit, result, seconds it took here)."""
+    Each comes back as (unit, result, seconds it took here, whether its part was saved).
+
+    Each result is also saved here as a scratch part under ``parts`` (see :func:`_run_units`),
+    so the driver, which shares the machine with the workers, does not pickle them all again.
+    A worker that cannot write there (another machine's view of the archive) leaves that to
+    the driver.
+    """
     tune_worker_malloc()  # a worker of someone else's dask cluster (`dask worker`)
     io = _ReadOnlyIO(stage, Archive(root), night)
     out = []
     for unit in units:
         t0 = time.perf_counter()
         result = stage.run_unit(io, unit)
-        out.append((unit, result, time.perf_counter() - t0))
+        seconds = time.perf_counter() - t0
+        out.append((unit, result, seconds, parts is not None and _save_part(parts, unit,
+                                                                             result)))
     return out
+
+
+def _save_part(parts: str | Path, unit: str, result: Any) -> bool:
+    # Scratch: no fsync. A part lost to a power cut is recomputed; a torn one fails to unpickle
+    # when the run resumes and is recomputed too.
+    try:
+        with atomic_write(Path(parts) / f"{unit}.pkl", durable=False) as fh:
+            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    except OSError:
+        return False
+    return True
 
 
 def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
@@ -453,7 +556,7 @@ def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
 
 
 def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: list,
-               executor, progress) -> list[tuple[str, float, int]]:
+               executor, progress, dispatched=None) -> list[tuple[str, float, int]]:
     """Run the units not yet done, keeping each result as a scratch part until the merge.
 
     Parts live under ``<night>/<stage>/_parts/<digest>/``, keyed by the stage version,
@@ -475,22 +578,26 @@ def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inpu
                 done[unit] = pickle.loads(path.read_bytes())
             except (pickle.UnpicklingError, EOFError, AttributeError, ValueError):
                 path.unlink()
-    todo = [u for u in units if u not in done]
+    # Dearest first (longest-processing-time order), so that the last units to go out, while
+    # the other workers finish, are short ones; the merge still gets them in unit order.
+    todo = sorted((u for u in units if u not in done), key=lambda u: -stage.unit_cost(u))
     if done:
         log.info("%s %s: resuming, %d of %d units already done", io.night, stage.name,
                  len(done), len(units))
     if progress:
         progress(io.night, stage.name, len(done), len(units))
-    calls = [(stage, str(io.archive.root), io.night, batch)
+    calls = [(stage, str(io.archive.root), io.night, batch, str(parts))
              for batch in _batches(todo, getattr(executor, "workers", 1))]
     times: dict[str, tuple[float, int]] = {}
-    for batch in executor.map_unordered(_run_batch, calls):
-        for unit, result, seconds in batch:
+    results = executor.map_unordered(_run_batch, calls)
+    if dispatched is not None:
+        dispatched()
+    for batch in results:
+        for unit, result, seconds, saved in batch:
             times[unit] = (seconds, stage.unit_items(unit, result))
-            # Scratch: no fsync. A part lost to a power cut is recomputed; a torn one fails to
-            # unpickle above and is recomputed too.
-            with atomic_write(parts / f"{unit}.pkl", durable=False) as fh:
-                pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            if not saved and not _save_part(parts, unit, result):
+                raise OSError(f"stage {stage.name}: cannot save the result of unit {unit} "
+                              f"under {parts}")
             done[unit] = result
         if progress:
             progress(io.night, stage.name, len(done), len(units))

@@ -6,6 +6,7 @@ Primary HDU (or, tile-compressed, the first extension): a 2-D grayscale image, u
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -72,9 +73,10 @@ class FrameHeader:
     region: str | None = None
     imagetyp: str = "LIGHT"
 
-    @property
+    @functools.cached_property
     def t_mid(self) -> Time:
-        """Mid-exposure time (UTC): the epoch the geometry uses."""
+        """Mid-exposure time (UTC): the epoch the geometry uses. Computed once per header
+        (astropy's arithmetic takes ~0.3 ms; stages ask for it per frame, again and again)."""
         return self.date_obs + (self.exptime_s / 2.0) * u.s
 
     @property

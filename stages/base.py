@@ -186,6 +186,11 @@ class Stage:
         """How many items (:attr:`unit_kind`) a unit's result covers; one by default."""
         return 1
 
+    def unit_cost(self, unit: str) -> float:
+        """Relative cost of a unit, known before it runs (e.g. the frames in a run): the
+        runner sends the dearest first, so that workers finish together. Equal by default."""
+        return 1.0
+
     def merge(self, io: StageIO, results: list[tuple[str, dict[str, Any]]]) -> None:
         """Write the outputs from every unit's results (given sorted by unit).
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -289,9 +290,135 @@ def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo, mo
 
     monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
         type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
-    runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    runner._remember_hashes(runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers()),
+                            archive)
     assert sorted(on_workers) == sorted(f"extra{i}.txt" for i in range(12))
     no_hash_memo.clear()
     for p in archive.night_dir(NIGHT).glob("extra*.txt"):
         assert prov.content_hash(p, archive.root) == prov.sha256_file(p)
     assert len(no_hash_memo) == 12  # only the check above read them: the memo answered
+
+
+def _dag_stages():
+    """Three stub stage classes: a and b independent, c reading a's output."""
+    def make(name, reads=()):
+        return type(name, (), {"name": name, "outputs": {"o": Connection(f"out_{name}", "")},
+                               "inputs": {r: Connection(f"out_{r}", "") for r in reads}})
+    return [make("a"), make("b"), make("c", reads=("a",))]
+
+
+def _stub_stages():
+    return [type(c.__name__, (c,), {"__init__": lambda self, cfg=None: None})
+            for c in _dag_stages()]
+
+
+_TWO = type("Two", (), {"workers": 2})()
+
+
+def test_with_a_cluster_a_stage_starts_while_another_waits_for_its_units(monkeypatch):
+    import threading
+
+    from pipelines import night as night_mod
+    from pipelines.runner import RunResult
+
+    both = threading.Barrier(2, timeout=10)  # a and b must be running at the same time
+    order = []
+
+    def fake_run_stage(stage, archive, night, **kw):
+        if stage.name == "a":
+            kw["dispatched"]()  # a has sent its units to the workers
+        if stage.name in ("a", "b"):
+            both.wait()
+        order.append(stage.name)
+        return RunResult(stage.name, night, "ran")
+
+    monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
+    results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+    assert [r.stage for r in results] == ["a", "b", "c"]  # in the given order
+    assert order.index("c") > order.index("a")
+
+
+def test_a_stage_working_in_the_driver_is_not_given_company(monkeypatch):
+    from pipelines import night as night_mod
+    from pipelines.runner import RunResult
+
+    log = []
+
+    def fake_run_stage(stage, archive, night, **kw):
+        log.append(("start", stage.name))
+        time.sleep(0.05)
+        log.append(("end", stage.name))
+        return RunResult(stage.name, night, "ran")
+
+    monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
+    night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+    assert log == [("start", "a"), ("end", "a"), ("start", "b"), ("end", "b"),
+                   ("start", "c"), ("end", "c")]
+
+
+def test_without_a_cluster_stages_run_one_after_the_other(monkeypatch):
+    from pipelines import night as night_mod
+    from pipelines.runner import RunResult
+
+    seen = []
+    monkeypatch.setattr(night_mod, "run_stage", lambda stage, archive, night, **kw: (
+        seen.append(stage.name) or RunResult(stage.name, night, "ran")))
+    night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, None, None)
+    assert seen == ["a", "b", "c"]
+
+
+def test_a_failing_stage_stops_the_stages_that_depend_on_it(monkeypatch):
+    from pipelines import night as night_mod
+    from pipelines.runner import RunResult
+
+    seen = []
+
+    def fake_run_stage(stage, archive, night, **kw):
+        seen.append(stage.name)
+        if stage.name == "a":
+            raise ValueError("a breaks")
+        return RunResult(stage.name, night, "ran")
+
+    monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
+    with pytest.raises(ValueError, match="a breaks"):
+        night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+    assert "c" not in seen
+
+
+def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monkeypatch):
+    from pipelines import runner
+
+    for i in range(12):
+        archive.path("tle", night=NIGHT).with_name(f"extra{i}.txt").write_text(str(i))
+    sent = []
+
+    class TwoWorkers:
+        workers = 2
+
+        def map_unordered(self, fn, calls):
+            calls = list(calls)
+            for args in calls:
+                sent.extend(Path(p).name for p in args[0])
+            return (fn(*args) for args in calls)
+
+    monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
+        type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
+    first = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    second = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    assert second is not None and not second.todo and second.waits  # waits for the first
+    runner._remember_hashes(first, archive)
+    runner._remember_hashes(second, archive)
+    assert sorted(sent) == sorted(f"extra{i}.txt" for i in range(12))
+
+
+def test_without_a_cluster_partitioned_stages_return_their_results(monkeypatch):
+    from pipelines import night as night_mod
+    from pipelines.runner import RunResult
+
+    def fake_run_stage(stage, archive, night, **kw):
+        kw["dispatched"]()  # units sent (to the serial executor)
+        return RunResult(stage.name, night, "ran")
+
+    monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
+    results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, None, None)
+    assert [r.stage for r in results] == ["a", "b", "c"]

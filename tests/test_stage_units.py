@@ -125,3 +125,38 @@ def test_units_go_to_a_cluster_in_shrinking_batches_that_end_with_single_units()
     assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
     assert len(batches) < len(units) / 3
     assert _batches(units[:3], workers=1) == [("u000",), ("u001",), ("u002",)]
+
+
+def test_dearer_units_are_sent_first_and_merged_in_unit_order(many_lines, monkeypatch):
+    # line i has i x's: make the longest lines the dearest
+    monkeypatch.setattr(PartitionedToyStage, "unit_cost",
+                        lambda self, unit: float(int(unit.split("-")[1])), raising=False)
+    run_stage(PartitionedToyStage(), many_lines, NIGHT)
+    assert PartitionedToyStage.calls == [f"line-{i:03d}" for i in range(11, -1, -1)]
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(many_lines.path("toy_lines", night=NIGHT))
+    assert table.column("line_no").to_pylist() == list(range(12))
+
+
+def test_a_unit_saves_its_part_where_it_runs(many_lines, tmp_path):
+    from pipelines.runner import _run_batch
+
+    parts = tmp_path / "parts"
+    out = _run_batch(PartitionedToyStage(), str(many_lines.root), NIGHT, ("line-003",),
+                     str(parts))
+    (unit, result, seconds, saved), = out
+    assert unit == "line-003" and saved and seconds >= 0
+    import pickle
+
+    assert pickle.loads((parts / "line-003.pkl").read_bytes())["lines"].equals(result["lines"])
+
+
+def test_a_unit_that_cannot_save_its_part_leaves_it_to_the_driver(many_lines, tmp_path):
+    from pipelines.runner import _run_batch
+
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    (_, _, _, saved), = _run_batch(PartitionedToyStage(), str(many_lines.root), NIGHT,
+                                   ("line-001",), str(blocked / "parts"))
+    assert not saved

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from ..base import Connection, Stage, param, register_stage
 from .html import calibration_plot, cutout_figure, range_plot, render_report
@@ -45,54 +46,105 @@ class ReportStage(Stage):
     }
     Config = ReportConfig
 
-    def run_night(self, io) -> None:
+    # The figures (PNG, ~80 ms each) are the report's cost: each is a unit, drawn on the
+    # workers of a cluster, and the merge writes the tables and assembles the HTML.
+    unit_kind = "figure"
+
+    def units(self, io):
+        t = _tables(io)
+        out = [f"range-{i:04d}" for i in range(len(t.objects))]
+        if _calibration(io) is not None:
+            out.append("calibration")
+        out += [f"cutout-{i:04d}" for i in range(len(self._cutout_rows(io, t.detections)))]
+        return out
+
+    def run_unit(self, io, unit):
+        t = _tables(io)
+        kind, _, index = unit.partition("-")
+        if kind == "range":
+            r = t.objects.iloc[int(index)]
+            g = t.frames[t.frames.object_id == r.object_id]
+            return {"png": range_plot(f"{r['name']} ({r.object_id})", g), "name": r["name"]}
+        if kind == "calibration":
+            return {"png": calibration_plot(_calibration(io))}
+        d = self._cutout_rows(io, t.detections).iloc[int(index)]
+        return {"png": self._cutout(io, d)}
+
+    def merge(self, io, results) -> None:
+        t = _tables(io)
+        io.write("objects", t.objects)
+        io.write("frames_table", t.frames)
+        io.write("objects_csv", t.objects.to_csv(index=False, float_format="%.3f"))
+        io.write("frames_csv", t.frames.to_csv(index=False, float_format="%.3f"))
+        by_unit = dict(results)
+        plots = [(by_unit[u]["name"], by_unit[u]["png"]) for u in sorted(by_unit)
+                 if u.startswith("range-")]
+        cutouts = [by_unit[u]["png"] for u in sorted(by_unit) if u.startswith("cutout-")]
+        cal_png = by_unit["calibration"]["png"] if "calibration" in by_unit else None
+        io.write("html", render_report(io.night, t.objects, t.frames, t.status, plots,
+                                       cal_png, cutouts, false_detections(t.frames)))
+
+    def _cutout_rows(self, io, det) -> pd.DataFrame:
+        """The example detections: ``cutouts`` of them, evenly through the night, whose two
+        frames are in the archive."""
+        n = self.config.cutouts
+        if n <= 0 or det.empty:
+            return det.iloc[:0]
+        frames = {r["frame"] for r in io.refs("frames")}
+        chosen = det.sort_values("pair_id").iloc[np.linspace(0, len(det) - 1, min(n, len(det)))
+                                                 .round().astype(int)]
+        keep = chosen.left_frame.isin(frames) & chosen.right_frame.isin(frames)
+        return chosen[keep.to_numpy()]
+
+    def _cutout(self, io, d) -> str:
+        refs = {r["frame"]: r for r in io.refs("frames", frame=d.left_frame)}
+        refs.update({r["frame"]: r for r in io.refs("frames", frame=d.right_frame)})
+        h = self.config.cutout_px
+        crops, pts = [], []
+        for frame, x, y in ((d.left_frame, d.x_left, d.y_left),
+                            (d.right_frame, d.x_right, d.y_right)):
+            image, _ = io.read(refs[frame])
+            xi, yi = int(round(x)), int(round(y))
+            x0, y0 = max(xi - h, 0), max(yi - h, 0)
+            crops.append(np.asarray(image[y0:yi + h, x0:xi + h], float))
+            pts.append((x - x0, y - y0))
+        label = d.object_id if isinstance(d.object_id, str) else "unidentified"
+        return cutout_figure(f"{d.pair_id}: {label}, {d.range_left_km:.0f} km",
+                             crops[0], crops[1], pts[0], pts[1])
+
+
+@dataclass(frozen=True)
+class _Tables:
+    objects: pd.DataFrame
+    frames: pd.DataFrame
+    detections: pd.DataFrame
+    status: pd.DataFrame
+
+
+_CACHE: dict[tuple, _Tables] = {}
+
+
+def _tables(io) -> _Tables:
+    """Table 2 and the per-frame table, computed once per process and set of inputs (every
+    figure unit and the merge need them)."""
+    refs = [io.refs(k)[0] if io.refs(k) else None
+            for k in ("pairs", "predictions", "detections", "pair_status")]
+    key = tuple((str(r.path), r.path.stat().st_mtime_ns, r.path.stat().st_size)
+                if r is not None else None for r in refs)
+    if key not in _CACHE:
         pairs = io.read_one("pairs").to_pandas()
         pred = io.read_one("predictions").to_pandas()
         det = io.read_one("detections").to_pandas()
         status = io.read_one("pair_status").to_pandas()
         frames = frame_table(pred, det, status)
-        objects = object_table(frames, pred, pairs)
-        io.write("objects", objects)
-        io.write("frames_table", frames)
-        io.write("objects_csv", objects.to_csv(index=False, float_format="%.3f"))
-        io.write("frames_csv", frames.to_csv(index=False, float_format="%.3f"))
-        plots = []
-        for r in objects.itertuples(index=False):
-            g = frames[frames.object_id == r.object_id]
-            plots.append((r.name, range_plot(f"{r.name} ({r.object_id})", g)))
-        cal_png = None
-        refs = io.refs("calibrations_final") or io.refs("calibrations")
-        if refs:
-            cal = io.read(refs[0]).to_pandas()
-            if len(cal) and "rms_px" in cal:
-                cal_png = calibration_plot(cal)
-        cutouts = self._cutouts(io, det)
-        io.write("html", render_report(io.night, objects, frames, status, plots, cal_png,
-                                       cutouts, false_detections(frames)))
+        _CACHE.clear()
+        _CACHE[key] = _Tables(object_table(frames, pred, pairs), frames, det, status)
+    return _CACHE[key]
 
-    def _cutouts(self, io, det) -> list[str]:
-        n = self.config.cutouts
-        if n <= 0 or det.empty:
-            return []
-        refs = {r["frame"]: r for r in io.refs("frames")}
-        if not refs:
-            return []
-        chosen = det.sort_values("pair_id").iloc[np.linspace(0, len(det) - 1, min(n, len(det)))
-                                                 .round().astype(int)]
-        h = self.config.cutout_px
-        out = []
-        for d in chosen.itertuples(index=False):
-            if d.left_frame not in refs or d.right_frame not in refs:
-                continue
-            crops, pts = [], []
-            for frame, x, y in ((d.left_frame, d.x_left, d.y_left),
-                                (d.right_frame, d.x_right, d.y_right)):
-                image, _ = io.read(refs[frame])
-                xi, yi = int(round(x)), int(round(y))
-                x0, y0 = max(xi - h, 0), max(yi - h, 0)
-                crops.append(np.asarray(image[y0:yi + h, x0:xi + h], float))
-                pts.append((x - x0, y - y0))
-            label = d.object_id if isinstance(d.object_id, str) else "unidentified"
-            out.append(cutout_figure(f"{d.pair_id}: {label}, {d.range_left_km:.0f} km",
-                                     crops[0], crops[1], pts[0], pts[1]))
-        return out
+
+def _calibration(io) -> pd.DataFrame | None:
+    refs = io.refs("calibrations_final") or io.refs("calibrations")
+    if not refs:
+        return None
+    cal = io.read(refs[0]).to_pandas()
+    return cal if len(cal) and "rms_px" in cal else None

@@ -162,6 +162,12 @@ class CalibrateStage(Stage):
         runs, invalid = self._plan(io)
         return sorted(runs) + ([_INVALID_UNIT] if invalid else [])
 
+    def unit_cost(self, unit) -> float:
+        """Frames in the run (units() has planned them): runs differ by up to ~2x."""
+        plan = getattr(self, "_plan_cache", None)
+        run = plan[1][0].get(unit) if plan is not None else None
+        return float(len(run[1])) if run is not None else 0.0
+
     def run_unit(self, io, unit):
         runs, invalid = self._plan(io)
         if unit == _INVALID_UNIT:
