@@ -50,7 +50,8 @@ class SerialExecutor:
 
     workers = 1
 
-    def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+    def map_unordered(self, fn: Callable, calls: Iterable[tuple],
+                      priority: int = 0) -> Iterator[Any]:
         for args in calls:
             yield fn(*args)
 
@@ -72,12 +73,15 @@ class DaskExecutor:
         self._owns = owns_cluster
         self.workers = max(len(client.scheduler_info().get("workers", {})), 1)
 
-    def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+    def map_unordered(self, fn: Callable, calls: Iterable[tuple],
+                      priority: int = 0) -> Iterator[Any]:
         """Submit every call now (the cluster starts on them while the caller does something
-        else) and return an iterator over the results as they complete."""
+        else) and return an iterator over the results as they complete. Calls of a lower
+        ``priority`` run when the workers have nothing else to do."""
         from distributed import as_completed
 
-        futures = [self.client.submit(fn, *args, pure=False) for args in calls]
+        futures = [self.client.submit(fn, *args, pure=False, priority=priority)
+                   for args in calls]
         return (future.result() for future in as_completed(futures))
 
     def close(self) -> None:
@@ -179,12 +183,13 @@ class LocalClusterExecutor(DaskExecutor):
         self._ready()
         self.client.wait_for_workers(self.workers)
 
-    def map_unordered(self, fn: Callable, calls: Iterable[tuple]) -> Iterator[Any]:
+    def map_unordered(self, fn: Callable, calls: Iterable[tuple],
+                      priority: int = 0) -> Iterator[Any]:
         calls = list(calls)
         if not calls:
             return iter(())
         self._ready()
-        return super().map_unordered(fn, calls)
+        return super().map_unordered(fn, calls, priority)
 
     def close(self) -> None:
         if self._thread.ident is not None:

@@ -153,6 +153,7 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
             result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
                                executor=executor, progress=progress,
                                dispatched=lambda: events.put(("sent", cls.name, None)),
+                               outputs_ready=lambda: events.put(("ready", cls.name, None)),
                                upstream_checked=upstream <= names)
         except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
             events.put(("failed", cls.name, exc))
@@ -164,7 +165,7 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
         for cls in stages:
             one(cls)
             kind, _, value = events.get()
-            while kind == "sent":
+            while kind in ("sent", "ready"):
                 kind, _, value = events.get()
             if kind == "failed":
                 raise value
@@ -173,12 +174,14 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     deps = stage_dependencies(stages)
     todo = [cls for cls in stages]
     done: dict[str, RunResult] = {}
-    running: dict[str, bool] = {}  # stage -> whether it has sent its units
+    running: dict[str, bool] = {}  # stage -> whether it only waits for the workers
+    ready_outputs: set[str] = set()  # stages whose outputs are written (record to come)
     error: BaseException | None = None
     threads = []
     while todo or running:
         while error is None and todo and all(running.values()):
-            ready = [cls for cls in todo if all(d in done for d in deps[cls.name])]
+            ready = [cls for cls in todo
+                     if all(d in done or d in ready_outputs for d in deps[cls.name])]
             if not ready:
                 break
             todo.remove(ready[0])
@@ -190,8 +193,10 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
         if not running:
             break
         kind, name, value = events.get()
-        if kind == "sent":
+        if kind in ("sent", "ready"):  # waiting for the workers (units, or hashes)
             running[name] = True
+            if kind == "ready":
+                ready_outputs.add(name)
             continue
         del running[name]
         if kind == "failed":

@@ -161,10 +161,12 @@ def check_producers_current(stage: Stage | type[Stage], archive: Archive, night:
                 break
 
 
-def input_records(stage: Stage | type[Stage], archive: Archive, night: str) -> list[dict]:
+def input_records(stage: Stage | type[Stage], archive: Archive, night: str,
+                  refs: dict[str, list] | None = None) -> list[dict]:
+    """The record of every input (of :func:`input_refs`, or ``refs``): path, data id, sha256."""
     records = []
-    for refs in input_refs(stage, archive, night).values():
-        for ref in refs:
+    for found in (refs if refs is not None else input_refs(stage, archive, night)).values():
+        for ref in found:
             records.append(prov.file_record(archive.root, ref.artifact, ref.id, ref.path))
     return sorted(records, key=lambda r: (r["artifact"], r["path"]))
 
@@ -313,13 +315,16 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
               out: Archive | None = None, record: bool = True, executor=None,
               progress: Callable[[str, str, int, int], None] | None = None,
               dispatched: Callable[[], None] | None = None,
+              outputs_ready: Callable[[], None] | None = None,
               upstream_checked: bool = False) -> RunResult:
     """Run ``stage`` on ``night`` unless its outputs are current (or ``force``).
 
     ``out`` redirects the outputs (and the record) to another archive root: ``audit`` uses it to
     re-run into a temporary folder. A partitioned stage's units run on ``executor`` (serial by
     default) and ``progress(night, stage, done, total)`` is called as they finish;
-    ``dispatched()`` once they are all sent, when this thread only waits for the workers.
+    ``dispatched()`` once they are all sent, when this thread only waits for the workers;
+    ``outputs_ready()`` once the outputs are written, before the record (which may wait for
+    the inputs' hashes): stages that read them may start.
     ``upstream_checked``: the stages that make this one's inputs have just been run (or found
     current) by the caller, so :func:`check_producers_current` has nothing to find.
     """
@@ -330,39 +335,78 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
     if out is None and not upstream_checked:
         check_producers_current(stage, archive, night)
     io = ArchiveIO(stage, archive, night, out=target)
-    hashing = _prefetch_hashes(stage, archive, night, executor)
-    planned = None
-    if hashing is not None:
-        # New inputs, so the stage will almost surely run: plan its units (calibrate reads
-        # every frame header) while the workers hash, instead of leaving them idle after.
-        try:
-            _read_headers(io)
-            planned = (stage.units(io),)
-        finally:
-            _remember_hashes(hashing, archive)
-    inputs = input_records(stage, archive, night)
     rec_path = target.provenance_path(night, stage.name)
     previous = prov.read_record(rec_path)
-    if not force and out is None:
+    refs = input_refs(stage, archive, night)  # a missing input stops it here, before anything
+    seen = _identities(refs, archive)
+    # Only a record of this version and these parameters can show the stage current, and only
+    # by its inputs' hashes. Otherwise it runs whatever they hash to: they are hashed while it
+    # runs (on a cluster, by workers with nothing else to do) for the record written after.
+    may_skip = (not force and out is None and previous is not None
+                and previous.get("stage_version") == stage.version
+                and previous.get("params") == params)
+    hashing = _prefetch_hashes(stage, archive, night, executor, refs, background=not may_skip)
+    planned = None
+    inputs = None
+    if may_skip:
+        if hashing is not None:
+            # New inputs, so the stage will almost surely run: plan its units (calibrate
+            # reads every frame header) while the workers hash, not with them idle after.
+            try:
+                _read_headers(io)
+                planned = (stage.units(io),)
+            finally:
+                _remember_hashes(hashing, archive)
+                hashing = None
+        inputs = input_records(stage, archive, night, refs)
         current, why = _is_current(previous, stage, params, inputs, archive)
         if current:
             log.info("%s %s: skipped (%s)", night, stage.name, why)
             return RunResult(stage.name, night, "skipped", reason=why)
     rec_path.unlink(missing_ok=True)
     _sweep_temporaries(stage, target, night)
-    units = planned[0] if planned is not None else stage.units(io)
-    unit_times: list[tuple[str, float, int]] = []
-    if units is None:
-        stage.run_night(io)
-    else:
-        unit_times = _run_units(stage, io, units, params, inputs, executor or SerialExecutor(),
-                                progress, dispatched)
+    known: list = []
+
+    def record_inputs() -> None:
+        # With no hash to wait for, the record's inputs are listed while the workers run the
+        # units rather than after them (~0.2 ms a file: the report reads every frame).
+        if inputs is None and hashing is None:
+            known.append(input_records(stage, archive, night, refs))
+
+    def sent() -> None:
+        if dispatched is not None:
+            dispatched()
+        record_inputs()
+
+    try:
+        units = planned[0] if planned is not None else stage.units(io)
+        unit_times: list[tuple[str, float, int]] = []
+        if units is None:
+            stage.run_night(io)
+        else:
+            unit_times = _run_units(stage, io, units, params, seen,
+                                    executor or SerialExecutor(), progress, sent)
+    except BaseException:
+        if hashing is not None:  # other stages may wait for these files: finish, keep them
+            with contextlib.suppress(Exception):
+                _remember_hashes(hashing, archive)
+        raise
     written = sorted(set(io.written))
     if previous is not None and out is None:
         keep = {target.relative(r.path) for r in written}
         for old in previous.get("outputs", []):
             if old["path"] not in keep:
                 (target.root / old["path"]).unlink(missing_ok=True)
+    if outputs_ready is not None:
+        outputs_ready()
+    if inputs is None:
+        if hashing is not None:
+            _remember_hashes(hashing, archive)
+        inputs = known[0] if known else input_records(stage, archive, night, refs)
+        changed = [p for p, ident in _identities(refs, archive).items() if seen.get(p) != ident]
+        if changed:
+            raise ContractError(f"stage {stage.name}: input {changed[0]} changed while the stage "
+                                f"ran ({len(changed)} inputs); no record written, run it again")
     finished = time.time()
     if record:
         prov.write_record(rec_path, {
@@ -405,17 +449,32 @@ def _read_headers(io: ArchiveIO) -> None:
                 io.read_header(ref).t_mid  # noqa: B018 - computed once, kept with the header
 
 
-def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor):
+def _identities(refs: dict[str, list], archive: Archive) -> dict[str, tuple]:
+    """(size, mtime) of every input by path under the root: what a rewrite changes."""
+    out = {}
+    for found in refs.values():
+        for ref in found:
+            st = os.stat(ref.path)
+            out[os.path.relpath(ref.path, archive.root)] = (st.st_size, st.st_mtime_ns)
+    return dict(sorted(out.items()))
+
+
+def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor,
+                     refs: dict[str, list] | None = None, background: bool = False):
     """Start hashing the inputs not hashed before on the cluster's workers, not one by one
     here: the first run of a night must read every frame once for provenance (~8 ms a frame).
+    ``background``: after any other work sent to the cluster (the stage's own units), so
+    that hashing fills the workers' idle time at the end of a stage.
     Returns the results to come (for :func:`_remember_hashes`), or None if nothing is sent."""
     workers = getattr(executor, "workers", 1)
     if executor is None or workers <= 1 or not getattr(executor, "ready", True):
         return None  # no cluster, or one still starting: hashing here overlaps its start
-    try:
-        refs = [r for rs in input_refs(stage, archive, night).values() for r in rs]
-    except MissingInput:
-        return None  # input_records says so, with the message
+    if refs is None:
+        try:
+            refs = input_refs(stage, archive, night)
+        except MissingInput:
+            return None  # input_records says so, with the message
+    refs = [r for rs in refs.values() for r in rs]
     unknown = sorted(str(r.path) for r in refs if not prov.known_hash(r.path, archive.root))
     # Stages that run side by side (pair and catalog both read every frame) share the work:
     # files another stage is having hashed are waited for, not sent again.
@@ -432,7 +491,8 @@ def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor):
     size = -(-len(todo) // (4 * workers)) if todo else 1
     calls = [(tuple(todo[i:i + size]),) for i in range(0, len(todo), size)]
     try:
-        results = executor.map_unordered(_hash_files, calls) if calls else iter(())
+        results = (executor.map_unordered(_hash_files, calls, priority=-1 if background else 0)
+                   if calls else iter(()))
     except BaseException:
         _release(todo, mine)
         raise
@@ -555,13 +615,14 @@ def _batches(units: list[str], workers: int) -> list[tuple[str, ...]]:
     return out
 
 
-def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: list,
+def _run_units(stage: Stage, io: ArchiveIO, units: list[str], params: dict, inputs: dict,
                executor, progress, dispatched=None) -> list[tuple[str, float, int]]:
     """Run the units not yet done, keeping each result as a scratch part until the merge.
 
     Parts live under ``<night>/<stage>/_parts/<digest>/``, keyed by the stage version,
-    parameters and input hashes, so a run killed at any point resumes from its finished
-    units and never reuses a part made from other inputs. They go once the merge is written.
+    parameters and the inputs' paths, sizes and times (any rewrite changes them; hashes may
+    not be known yet), so a run killed at any point resumes from its finished units and
+    never reuses a part made from other inputs. They go once the merge is written.
     """
     units = [validate_id(u, "unit") for u in units]
     if len(set(units)) != len(units):

@@ -283,7 +283,7 @@ def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo, mo
     class TwoWorkers:
         workers = 2
 
-        def map_unordered(self, fn, calls):
+        def map_unordered(self, fn, calls, priority=0):
             for args in calls:
                 on_workers.extend(Path(p).name for p in args[0])
                 yield fn(*args)
@@ -395,7 +395,7 @@ def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monk
     class TwoWorkers:
         workers = 2
 
-        def map_unordered(self, fn, calls):
+        def map_unordered(self, fn, calls, priority=0):
             calls = list(calls)
             for args in calls:
                 sent.extend(Path(p).name for p in args[0])
@@ -421,4 +421,57 @@ def test_without_a_cluster_partitioned_stages_return_their_results(monkeypatch):
 
     monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
     results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, None, None)
+    assert [r.stage for r in results] == ["a", "b", "c"]
+
+
+def test_a_first_run_hashes_its_inputs_after_reading_them(archive, no_hash_memo, monkeypatch):
+    """No record to compare with, so the stage runs at once; the record still has the hashes."""
+    from pipelines import provenance as prov
+
+    order = []
+    real = ToyStage.run_night
+    monkeypatch.setattr(ToyStage, "run_night",
+                        lambda self, io: order.append("ran") or real(self, io))
+    monkeypatch.setattr(prov, "sha256_file",
+                        lambda p, f=prov.sha256_file: order.append("hashed") or f(p))
+    run_stage(ToyStage(), archive, NIGHT)
+    assert order.index("ran") < order.index("hashed")
+    record = json.loads(archive.provenance_path(NIGHT, "toy").read_text())
+    tle = archive.path("tle", night=NIGHT)
+    assert [i["sha256"] for i in record["inputs"]] == [prov.sha256_file(tle)]
+
+
+def test_an_input_rewritten_while_the_stage_runs_leaves_no_record(archive, monkeypatch):
+    tle = archive.path("tle", night=NIGHT)
+    real = ToyStage.run_night
+
+    def rewrite_meanwhile(self, io):
+        real(self, io)
+        tle.write_text(tle.read_text() + "one more line\n")
+
+    monkeypatch.setattr(ToyStage, "run_night", rewrite_meanwhile)
+    with pytest.raises(ContractError, match="changed while the stage ran"):
+        run_stage(ToyStage(), archive, NIGHT)
+    assert not archive.provenance_path(NIGHT, "toy").exists()
+
+
+def test_a_stage_may_start_once_the_outputs_it_reads_are_written(monkeypatch):
+    """a's record waits (for hashes); c, which reads a's outputs, starts meanwhile."""
+    import threading
+
+    from pipelines import night as night_mod
+    from pipelines.runner import RunResult
+
+    c_started = threading.Event()
+
+    def fake_run_stage(stage, archive, night, **kw):
+        if stage.name == "a":
+            kw["outputs_ready"]()
+            assert c_started.wait(10), "c did not start before a's record"
+        if stage.name == "c":
+            c_started.set()
+        return RunResult(stage.name, night, "ran")
+
+    monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
+    results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
     assert [r.stage for r in results] == ["a", "b", "c"]
