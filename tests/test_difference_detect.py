@@ -19,7 +19,7 @@ from stages.difference import (
     measure_objects,
     stereo_background,
 )
-from stages.difference.detect import AffineRegion, levels_for
+from stages.difference.detect import AffineRegion, levels_for, sky_and_noise
 
 W, H = 640, 480
 
@@ -29,7 +29,9 @@ def _streak(x0, y0, x1, y1, n=80):
     return np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)])
 
 
-def _frame(rng, stars_xy, flux, streaks=(), brightness=35.0, spike=0.3, seed=0, **kw):
+def _frame(rng, stars_xy, flux, streaks=(), brightness=35.0, spike=0.3, seed=0, sky=None,
+           **kw):
+    """An 8-bit frame; ``sky`` (e.g. ``{"background_dnu": 16.0}``) changes the paper's sky."""
     sigma = 1.3
     sat_xy, sat_flux = [], []
     for s in streaks:
@@ -38,7 +40,8 @@ def _frame(rng, stars_xy, flux, streaks=(), brightness=35.0, spike=0.3, seed=0, 
         sat_flux.append(brightness * np.sqrt(2 * np.pi) * sigma * (length + 2.5 * sigma))
     scene = FrameScene(width=kw.get("width", W), height=kw.get("height", H), psf_sigma_px=sigma,
                        star_xy=stars_xy, star_flux=flux, sat_xy=sat_xy, sat_flux=sat_flux,
-                       spike_angle_rad=spike, elongation_angle_rad=spike, cosmic_rays=0.0)
+                       spike_angle_rad=spike, elongation_angle_rad=spike, cosmic_rays=0.0,
+                       **(sky or {}))
     return render_frame(scene, np.random.default_rng(seed))
 
 
@@ -67,10 +70,11 @@ CLEAR = [(200, 300, 240, 270), (290, -25, 320, 20), (100, 100, 140, 130), (450, 
          (200, 380, 280, 400), (390, 150, 430, 180)]
 
 
-def _pair(field, left_streaks=(), right_streaks=(), transform=T_LR, **kw):
+def _pair(field, left_streaks=(), right_streaks=(), transform=T_LR, sky=None, **kw):
     xy, flux = field
-    left = _frame(None, xy, flux, left_streaks, seed=1, spike=0.3, **kw)
-    right = _frame(None, transform.apply(xy), flux, right_streaks, seed=2, spike=1.1, **kw)
+    left = _frame(None, xy, flux, left_streaks, seed=1, spike=0.3, sky=sky, **kw)
+    right = _frame(None, transform.apply(xy), flux, right_streaks, seed=2, spike=1.1, sky=sky,
+                   **kw)
     return left, right, xy
 
 
@@ -83,10 +87,10 @@ def _detect(fg, other, matrix, params=None, **kw):
 # -- eq. 16-21: the fast evaluation is the literal rule -------------------------------------
 
 
-def _random_scene(seed, dtype=np.uint8):
+def _random_scene(seed, dtype=np.uint8, bg_sky=5.0):
     rng = np.random.default_rng(seed)
     fg = rng.poisson(5.0, (120, 160)).astype(np.float64)
-    bg = cv2.GaussianBlur(rng.poisson(5.0, (120, 160)).astype(np.float64), (0, 0), 1.0)
+    bg = cv2.GaussianBlur(rng.poisson(bg_sky, (120, 160)).astype(np.float64), (0, 0), 1.0)
     for img in (fg, bg):
         for _ in range(25):
             x, y = rng.integers(0, 160), rng.integers(0, 120)
@@ -99,10 +103,13 @@ def _random_scene(seed, dtype=np.uint8):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("dtype,mode", [(np.uint8, "paper"), (np.uint8, "noise"),
-                                        (np.uint16, "noise"), (np.float32, "noise")])
-def test_candidate_pixels_equal_the_literal_rule(seed, dtype, mode):
-    fg, bg = _random_scene(seed, dtype)
+@pytest.mark.parametrize("dtype,mode,bg_sky", [
+    (np.uint8, "paper", 5.0), (np.uint8, "noise", 5.0), (np.uint16, "noise", 5.0),
+    (np.float32, "noise", 5.0),
+    (np.uint8, "noise", 1.0),  # 8-bit, the background's sky darker than the foreground's
+    (np.uint8, "noise", 30.0)])  # ... and much brighter (a cloud or the moon at one station)
+def test_candidate_pixels_equal_the_literal_rule(seed, dtype, mode, bg_sky):
+    fg, bg = _random_scene(seed, dtype, bg_sky)
     params = DetectParams(threshold_mode=mode)
     levels = levels_for(fg, bg, params)
     ref = difference_rule(fg, bg, levels, params)
@@ -129,6 +136,55 @@ def test_eta_rule_exact_on_every_8bit_value():
     assert np.array_equal(got, ref)
     # and the rule is eq. 16/21: F - B > 0.4 F and > T
     assert np.array_equal(ref, ((f - b) > 0.4 * f + 1e-9) & ((f - b) > 10))
+
+
+# -- thresholds relative to the sky ---------------------------------------------------------
+
+
+def test_default_thresholds_on_the_papers_sky_are_near_the_papers_T():
+    # the paper's frames: 8-bit, a 5 DNU sky (Poisson) and ~1 DNU read noise; T = 10 DNU
+    fg = _frame(None, np.zeros((0, 2)), np.zeros(0), seed=1)
+    bg = _frame(None, np.zeros((0, 2)), np.zeros(0), seed=2)
+    lv = levels_for(fg, bg, DetectParams())
+    assert lv.mode == "noise"
+    assert lv.fg_offset == pytest.approx(5.0, abs=0.5)
+    assert lv.fg_offset + lv.mask_threshold == pytest.approx(10.0, abs=0.5)  # M_F: I_F > T
+    assert lv.diff_threshold == pytest.approx(4.8 * 2.45, abs=0.5)  # I_Delta > 11.8 DNU
+
+
+def test_the_sky_noise_of_an_8bit_frame_is_not_quantised():
+    # the MAD of integer pixels is an integer or a half (2 here: 3.0 DNU); the noise is 2.45
+    fg = _frame(None, np.zeros((0, 2)), np.zeros(0), seed=1)
+    assert sky_and_noise(fg)[1] == pytest.approx(np.sqrt(5.0 + 1.0), rel=0.05)
+
+
+def test_a_brighter_sky_gives_the_same_candidates(field):
+    # the sky 6 DNU brighter over the whole pair (moonlight), its noise unchanged: the star
+    # masks and the difference thresholds move with it
+    segs = [CLEAR[0], CLEAR[2], CLEAR[3]]
+    left, right, _ = _pair(field, [_streak(*s) for s in segs])
+    base = _detect(left, right, T_LR.matrix).objects.sort_values("x_px")
+    lit = [cv2.add(img, 6) for img in (left, right)]
+    moon = _detect(lit[0], lit[1], T_LR.matrix).objects.sort_values("x_px")
+    assert len(base) == len(moon) == 3
+    assert np.allclose(moon[["x_px", "y_px"]], base[["x_px", "y_px"]], atol=0.05)
+    assert np.allclose(moon.n_px, base.n_px, atol=2)
+    # the paper's fixed T = 10 DNU: now 1 DNU over the sky, the smoothed background reaches
+    # it wherever noise or a faint star lifts it, and the dilated star masks eat the streaks
+    fixed = DetectParams(threshold_mode="paper")
+    cut = _detect(lit[0], lit[1], T_LR.matrix, fixed).objects
+    assert cut.n_px.sum() < 0.8 * base.n_px.sum()
+
+
+def test_a_streak_on_a_sky_brighter_than_the_papers_T_is_detected(field):
+    sl = _streak(*CLEAR[0])
+    left, right, _ = _pair(field, [sl], brightness=30.0,
+                           sky={"background_dnu": 16.0, "read_noise_dnu": 2.0})
+    t = _detect(left, right, T_LR.matrix).objects
+    assert len(t) == 1
+    assert np.hypot(t.iloc[0].x_px - 220, t.iloc[0].y_px - 285) < 1.0
+    # the fixed T = 10 DNU lies below this sky: the star masks cover the whole frame
+    assert _detect(left, right, T_LR.matrix, DetectParams(threshold_mode="paper")).objects.empty
 
 
 # -- components, merging, shape ----------------------------------------------------------------
@@ -398,9 +454,10 @@ def test_a_saturated_satellite_is_no_star(field, brightness):
         centre = 0.5 * (s[0] + s[-1])
         assert np.hypot(c.x_px - centre[0], c.y_px - centre[1]) < 1.0
         assert c.length_px > 45 and c.peak_dnu > 200
-    # a filter that takes every saturated group for a star loses the satellite
+    # a filter that takes every saturated group for a star loses the satellite (at most a
+    # part of it beside the "star" survives, tentatively, for the stereo match to confirm)
     old = DetectParams(saturation_counterpart_frac=0.0)
-    assert len(_detect(left, right, T_LR.matrix, old).objects) == 0
+    assert _detect(left, right, T_LR.matrix, old).objects.tentative.all()
 
 
 @pytest.mark.parametrize("dtype", [np.uint16, np.float32])

@@ -14,15 +14,24 @@ onto it (stars on stars) and smoothed; for the right side the roles swap:
 (The paper's eq. 18 reads M_FD = M_B (+) D, M_BD = M_D (+) D: a typo for the above.)
 
 :func:`difference_rule` is eq. 16-21 literally. :func:`candidate_pixels` computes the same set
-faster: where ``I_Delta > T`` and ``I_B >= 0`` also ``I_F > T``, so ``M_FD`` is true at every
-pixel that could pass, and eq. 19 reduces to ``M_BD`` there; and with ``I_F > I_B``,
-``max(I_F, I_B) = I_F``. For 8-bit frames the whole rule runs on uint8 arrays (``I_T`` through
-a lookup table, exact).
+faster: ``I_Delta > T`` over the image (for 8-bit frames one integer comparison on the raw
+uint8 arrays, whatever the sky offsets), the rest of the rule only at the few pixels that
+pass; ``M_FD`` holds wherever the pixel itself is in ``M_F``, so eq. 19 mostly reduces to
+``M_BD`` there.
 
-Thresholds (eq. 17): the paper's T = 10 DNU applies to 8-bit frames of a ~5 DNU sky
-(``threshold_mode="paper"``). For 16-bit or float frames (``"noise"``; ``"auto"`` picks by the
-frame type) each image has its sky level subtracted first and T is a multiple of the measured
-sky noise: ``noise_mask_sigma`` for the star masks, ``noise_diff_sigma`` for the difference.
+Thresholds (eq. 17, 21): the paper's T = 10 DNU is for its 8-bit frames of a 5 DNU sky, whose
+noise is about 2.45 DNU (Poisson and read noise): there the star masks' T lies 2 sigma above the
+sky and the difference's T is 4 sigma. The default (``threshold_mode="noise"``) keeps such
+margins on any sky and camera: each image has its own sky level (median) subtracted, the star
+masks' T is ``noise_mask_sigma`` (2) times the foreground's measured sky noise and the
+difference's ``noise_diff_sigma`` (4.8) times it. On the paper's sky that is the paper's T for
+the masks and 11.8 DNU for the difference: 4.8 rather than 4 measured best over 24 simulated
+nights (the Molniya ranges' MAE 10-30 km lower on most; on a 16 DNU sky a 22 DNU streak, peak
+5 sigma, is then lost). With the fixed T = 10 a sky of 8 DNU (noise 3.5) lies 2 DNU under the
+mask threshold, which the smoothed background reaches wherever noise or a faint star lifts it,
+and the dilated mask eats into streaks (Molniya ranges off by 600-740 km); a sky above 10 DNU
+is masked whole. ``"paper"`` is the literal rule (T in DNU, no sky subtracted), ``"auto"`` the
+paper's for 8-bit frames and the noise rule otherwise.
 
 Pixels without a warped counterpart (the fields only partly overlap) are never candidates; nor
 are saturated stars' blooming, bleed trails and spider spikes, which sit at camera-fixed angles
@@ -49,9 +58,9 @@ class DetectParams:
 
     eta: float = 0.4
     static_threshold_dnu: float = 10.0
-    threshold_mode: str = "auto"
+    threshold_mode: str = "noise"
     noise_mask_sigma: float = 2.0
-    noise_diff_sigma: float = 4.0
+    noise_diff_sigma: float = 4.8
     background_sigma_px: float = 1.0
     dilate_radius_px: int = 4
     saturation_dnu: float = 0.0
@@ -122,18 +131,35 @@ def gaussian_background(warped: np.ndarray, sigma_px: float) -> np.ndarray:
     return cv2.GaussianBlur(warped, (0, 0), float(sigma_px), borderType=cv2.BORDER_REFLECT)
 
 
-def sky_and_noise(image: np.ndarray, step: int = 7) -> tuple[float, float]:
-    """Robust sky level and noise of an image: median and 1.4826 MAD of a pixel subsample."""
+def sky_and_noise(image: np.ndarray, step: int = 7,
+                  exclude: float | None = None) -> tuple[float, float]:
+    """Robust sky level and noise of an image: the median and the clipped standard deviation
+    of a pixel subsample.
+
+    The noise starts from 1.4826 MAD and is refined as the standard deviation of the pixels
+    within 3 sigma of the median (three rounds, divided by 0.9866, a clipped Gaussian's
+    deficit): the MAD of an 8-bit sky is an integer or a half (on the paper's 5 DNU sky, 2:
+    3.0 DNU for a noise of 2.45), the clipped deviation is not quantised, and the clip
+    leaves the stars out. Pixels equal to ``exclude`` (a warped background's
+    :func:`no_data_value`: most of the frame where the fields overlap little) and non-finite
+    ones are left out.
+    """
     sample = np.asarray(image[::step, ::step], np.float64).ravel()
     sample = sample[np.isfinite(sample)]
+    if exclude is not None:
+        sample = sample[sample != exclude]
     if sample.size == 0:
         return 0.0, 1.0
     med = float(np.median(sample))
-    mad = float(np.median(np.abs(sample - med))) * 1.4826
-    if not mad > 0:  # quantised sky (8-bit, low level): fall back to the standard deviation
-        core = sample[np.abs(sample - med) <= 5 * max(np.std(sample), 1e-6)]
-        mad = float(np.std(core)) if core.size else 1.0
-    return med, max(mad, 1e-6)
+    sigma = float(np.median(np.abs(sample - med))) * 1.4826
+    if not sigma > 0:  # a flat or nearly flat image
+        sigma = max(float(np.std(sample)), 1e-6)
+    for _ in range(3):
+        core = sample[np.abs(sample - med) <= 3.0 * sigma]
+        if core.size < 2:
+            break
+        sigma = max(float(np.std(core)) / 0.9866, 1e-6)
+    return med, sigma
 
 
 def levels_for(fg: np.ndarray, bg: np.ndarray, params: DetectParams) -> Levels:
@@ -147,7 +173,7 @@ def levels_for(fg: np.ndarray, bg: np.ndarray, params: DetectParams) -> Levels:
     if mode != "noise":
         raise ValueError(f"threshold_mode {params.threshold_mode!r}: use auto, paper or noise")
     sky_f, sig_f = sky_and_noise(fg)
-    sky_b, _ = sky_and_noise(bg)
+    sky_b, _ = sky_and_noise(bg, exclude=no_data_value(bg))
     return Levels(sky_f, sky_b, params.noise_mask_sigma * sig_f,
                   params.noise_diff_sigma * sig_f, "noise")
 
@@ -174,13 +200,6 @@ def difference_rule(fg: np.ndarray, bg: np.ndarray, levels: Levels,
     it = threshold_image(f, b, params.eta)
     m = star_mask(f, b, levels.mask_threshold, params.dilate_radius_px)
     return (delta > it) & (delta > levels.diff_threshold) & ~m
-
-
-@lru_cache(maxsize=16)
-def _eta_lut(eta: float) -> np.ndarray:
-    # for integer I_Delta and I_F, I_Delta > eta * I_F  <=>  I_Delta > floor(eta * I_F)
-    v = np.floor(eta * np.arange(256) + 1e-9)
-    return np.clip(v, 0, 255).astype(np.uint8)
 
 
 @lru_cache(maxsize=8)
@@ -212,39 +231,55 @@ def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
 
     Same set as :func:`difference_rule`, faster: the difference ``I_Delta > T`` is computed
     over the image (it leaves a sparse set: the satellites, noise peaks, star cores), the rest
-    of eq. 16-21 only at those pixels; ``M_F (+) D`` is true wherever ``I_Delta > T >= T_mask``
-    and ``I_B >= 0`` (it contains the pixel itself), and is evaluated only otherwise.
+    of eq. 16-21 only at those pixels. For 8-bit frames the image-wide step is one integer
+    comparison ``I_F - I_B > floor(T + sky_F - sky_B) - 1`` (a superset of the pixels that
+    pass in floating point), whatever the sky offsets; ``M_F (+) D`` is true wherever the
+    pixel itself passes ``M_F`` and is evaluated over the disc only otherwise.
     """
     tmask, tdiff = levels.mask_threshold, levels.diff_threshold
-    if (fg.dtype == np.uint8 and bg.dtype == np.uint8 and levels.fg_offset == 0
-            and levels.bg_offset == 0 and tdiff >= 0):
-        delta8 = cv2.subtract(fg, bg)  # saturates at 0: negative differences never pass
-        pts = cv2.findNonZero(cv2.compare(delta8, int(np.floor(tdiff)), cv2.CMP_GT))
+    f_off, b_off = np.float32(levels.fg_offset), np.float32(levels.bg_offset)
+    if fg.dtype == np.uint8 and bg.dtype == np.uint8:
+        c = float(np.floor(tdiff + float(f_off) - float(b_off))) - 1.0
+        if c >= 0:
+            delta = cv2.subtract(fg, bg)  # saturates at 0: differences <= c never pass
+            above = cv2.compare(delta, min(c, 255.0), cv2.CMP_GT)
+        else:
+            above = cv2.compare(cv2.subtract(fg, bg, dtype=cv2.CV_16S), c, cv2.CMP_GT)
+        pts = cv2.findNonZero(above)
         if pts is None:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         pts = pts.reshape(-1, 2)
         xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
-        fv, dv = fg[ys, xs], delta8[ys, xs]
-        keep = dv > _eta_lut(float(params.eta))[fv]  # eq. 16, 21 (I_F > I_B here)
-        f_implied = tmask <= tdiff  # I_B >= 0
+        fv = fg[ys, xs].astype(np.float32) - f_off
+        bv = bg[ys, xs].astype(np.float32) - b_off
+        dv = fv - bv  # eq. 20, in the same arithmetic as difference_rule
+        keep = (dv > tdiff) & (dv > np.float32(params.eta) * np.maximum(fv, bv))  # eq. 16, 21
+
+        def over_f(v):
+            return v.astype(np.float32) - f_off > tmask
+
+        def over_b(v):
+            return v.astype(np.float32) - b_off > tmask
         fimg, bimg = fg, bg
-        dvals = dv.astype(np.float64)
     else:
-        fimg = fg.astype(np.float32) - np.float32(levels.fg_offset)
-        bimg = bg.astype(np.float32) - np.float32(levels.bg_offset)
+        fimg = fg.astype(np.float32) - f_off
+        bimg = bg.astype(np.float32) - b_off
         delta = fimg - bimg  # eq. 20
         ys, xs = np.nonzero(delta > tdiff)
         xs, ys = xs.astype(np.int64), ys.astype(np.int64)
         fv, bv, dv = fimg[ys, xs], bimg[ys, xs], delta[ys, xs]
         keep = dv > params.eta * np.maximum(fv, bv)  # eq. 16, 21
-        f_implied = False
-        dvals = dv.astype(np.float64)
-    xs, ys, dvals = xs[keep], ys[keep], dvals[keep]
+
+        def over_f(v):
+            return v > tmask
+        over_b = over_f
+    xs, ys, fv, dvals = xs[keep], ys[keep], fv[keep], dv[keep].astype(np.float64)
     r = params.dilate_radius_px
-    masked = _dilated_at(lambda v: v > tmask, bimg, xs, ys, r)  # M_BD, eq. 17-18
-    if not f_implied and masked.any():
-        idx = np.flatnonzero(masked)
-        masked[idx] = _dilated_at(lambda v: v > tmask, fimg, xs[idx], ys[idx], r)  # M_FD
+    masked = _dilated_at(over_b, bimg, xs, ys, r)  # M_BD, eq. 17-18
+    unsure = masked & ~(fv > tmask)  # M_FD holds where the pixel itself is in M_F
+    if unsure.any():
+        idx = np.flatnonzero(unsure)
+        masked[idx] = _dilated_at(over_f, fimg, xs[idx], ys[idx], r)  # M_FD
     keep = ~masked  # eq. 19, 21
     return xs[keep], ys[keep], dvals[keep]
 

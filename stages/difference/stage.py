@@ -54,12 +54,16 @@ class DifferenceConfig:
                                          "(rotation, scale, translation) or 'rigid' (the "
                                          "paper's rotation + translation)")
     eta: float = param(0.4, "fraction of max(I_F, I_B) the difference must exceed (eq. 16)")
-    static_threshold_dnu: float = param(10.0, "T of eq. 17 and 21 for 8-bit frames [DNU]")
-    threshold_mode: str = param("auto", "'paper' (T in DNU), 'noise' (sky subtracted, T a "
-                                        "multiple of the sky noise) or 'auto' (paper for "
-                                        "8-bit frames, noise otherwise)")
-    noise_mask_sigma: float = param(2.0, "noise mode: star-mask threshold / sky noise")
-    noise_diff_sigma: float = param(4.0, "noise mode: difference threshold / sky noise")
+    static_threshold_dnu: float = param(10.0, "paper mode: T of eq. 17 and 21 [DNU]")
+    threshold_mode: str = param("noise", "'noise' (each image's sky subtracted, T a multiple "
+                                         "of the sky noise: the paper's T = 10 DNU over its "
+                                         "5 DNU sky, on any sky), 'paper' (T in DNU) or "
+                                         "'auto' (paper for 8-bit frames, noise otherwise)")
+    noise_mask_sigma: float = param(2.0, "noise mode: star-mask threshold above the sky / sky "
+                                         "noise (the paper's T: 5 DNU over a 5 DNU sky)")
+    noise_diff_sigma: float = param(4.8, "noise mode: difference threshold / sky noise (the "
+                                         "paper's T = 10 DNU is 4 times its sky's noise; 4.8 "
+                                         "ranges Molniyas better, see detect.py)")
     background_sigma_px: float = param(1.0, "sigma of the Gaussian G smoothing the warped "
                                             "image into the background (eq. 15) [px]")
     dilate_radius_px: int = param(4, "radius of the disc D dilating the star masks (eq. 18)")
@@ -383,8 +387,9 @@ class DifferenceStage(Stage):
 
     name = "difference"
     # 3: mirrored star transforms; 4: streaks that cross a saturated star; 5: tentative
-    # candidates (streak parts near a saturated star that its artifact filter would drop)
-    version = "5"
+    # candidates (streak parts near a saturated star that its artifact filter would drop);
+    # 6: thresholds relative to each frame's sky level and noise by default
+    version = "6"
     inputs = {
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "per frame: did star matching succeed"),
