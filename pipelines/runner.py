@@ -35,6 +35,7 @@ from schemas import (
     read_artifact,
     read_raw_header,
     sha256_file,
+    sync_files,
     validate_id,
     write_artifact,
 )
@@ -234,7 +235,8 @@ class ArchiveIO(StageIO):
     def write(self, connection: str, data: Any, **data_id: str) -> DataRef:
         conn = self._conn("outputs", connection)
         ref = self.out.ref(conn.artifact, night=self.night, **data_id)
-        write_artifact(conn.artifact, data, ref.path)
+        # made durable all at once when the stage has written everything (run_stage)
+        write_artifact(conn.artifact, data, ref.path, durable=False)
         self.written.append(ref)
         return ref
 
@@ -392,6 +394,7 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
                 _remember_hashes(hashing, archive)
         raise
     written = sorted(set(io.written))
+    sync_files(r.path for r in written)  # before anything vouches for them
     if previous is not None and out is None:
         keep = {target.relative(r.path) for r in written}
         for old in previous.get("outputs", []):

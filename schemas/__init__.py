@@ -4,7 +4,7 @@ Imports nothing else of the project.
 """
 
 from . import definitions as definitions
-from ._io import atomic_write, sha256_file
+from ._io import atomic_write, sha256_file, sync_files
 from .archive import ENV_VAR, Archive, DataRef, default_root
 from .artifacts import ARTIFACTS, DIMENSIONS, ArtifactType, get_artifact, register
 from .errors import ContractError, FrameError, IdError, ManifestError, SchemaError
@@ -28,7 +28,7 @@ __all__ = [
     "ManifestError", "NightManifest", "RegionSpec", "ScheduleEntry", "SchemaError",
     "StationSpec", "atomic_write", "conform_table", "default_root", "get_artifact",
     "read_artifact", "read_manifest", "read_raw_frame", "read_raw_header", "read_table",
-    "register", "write_artifact",
+    "register", "sync_files", "write_artifact",
     "make_pair_id", "sha256_file", "validate_id", "write_manifest", "write_raw_frame",
     "write_table",
 ]

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["atomic_write", "sha256_file", "fsync_dir"]
+__all__ = ["atomic_write", "sha256_file", "fsync_dir", "sync_files"]
 
 _CHUNK = 1 << 20
 
@@ -63,6 +63,33 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", *,
         raise
     if durable:
         fsync_dir(target.parent)
+
+
+def sync_files(paths) -> None:
+    """Make files written with ``atomic_write(..., durable=False)`` durable: fsync each, then
+    each folder (the renames), all at once, so that one journal commit can serve many (a
+    stage writes several outputs, ~4 ms a commit here).
+
+    What a crash before this loses is only what was not yet recorded as done: callers sync
+    before they write the record that vouches for the files.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    files = sorted({str(p) for p in paths})
+    if not files:
+        return
+    folders = sorted({os.path.dirname(f) for f in files})
+    with ThreadPoolExecutor(max_workers=min(8, len(files))) as pool:
+        list(pool.map(_fsync_file, files))
+        list(pool.map(fsync_dir, folders))
+
+
+def _fsync_file(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def sha256_file(path: str | os.PathLike) -> str:

@@ -39,11 +39,13 @@ def read_artifact(artifact: ArtifactType | str, path: str | os.PathLike) -> Any:
         raise SchemaError(art.name, path, f"not UTF-8 text: {exc}") from None
 
 
-def write_artifact(artifact: ArtifactType | str, data: Any, path: str | os.PathLike) -> Path:
-    """Validate and write atomically; the inverse of :func:`read_artifact`."""
+def write_artifact(artifact: ArtifactType | str, data: Any, path: str | os.PathLike, *,
+                   durable: bool = True) -> Path:
+    """Validate and write atomically; the inverse of :func:`read_artifact`. With
+    ``durable=False`` the caller makes it durable later (:func:`~schemas._io.sync_files`)."""
     art = artifact if isinstance(artifact, ArtifactType) else get_artifact(artifact)
     if art.storage == "parquet":
-        return write_table(art, data, path)
+        return write_table(art, data, path, durable=durable)
     if art.storage == "fits":
         image, header = data
         if not isinstance(header, FrameHeader):
@@ -56,11 +58,11 @@ def write_artifact(artifact: ArtifactType | str, data: Any, path: str | os.PathL
     if art.storage == "binary":
         if not isinstance(data, (bytes, bytearray, memoryview)):
             raise SchemaError(art.name, path, "binary data must be bytes")
-        with atomic_write(path, "wb") as fh:
+        with atomic_write(path, "wb", durable=durable) as fh:
             fh.write(data)
         return Path(path)
     if not isinstance(data, str):
         raise SchemaError(art.name, path, "text data must be str")
-    with atomic_write(path, "w") as fh:
+    with atomic_write(path, "w", durable=durable) as fh:
         fh.write(data)
     return Path(path)

@@ -69,12 +69,13 @@ def conform_table(artifact: ArtifactType | str, data: pd.DataFrame | pa.Table,
 
 
 def write_table(artifact: ArtifactType | str, data: pd.DataFrame | pa.Table,
-                path: str | os.PathLike) -> Path:
-    """Validate ``data`` against the artifact's schema and write it atomically as Parquet."""
+                path: str | os.PathLike, *, durable: bool = True) -> Path:
+    """Validate ``data`` against the artifact's schema and write it atomically as Parquet
+    (``durable=False``: without fsync, see :func:`~schemas._io.sync_files`)."""
     art = _artifact(artifact)
     table = conform_table(art, data, path)
     table = table.replace_schema_metadata({b"skyrange.artifact": art.name.encode()})
-    with atomic_write(path, "wb") as fh:
+    with atomic_write(path, "wb", durable=durable) as fh:
         pq.write_table(table, fh, **_WRITE_OPTIONS)
     return Path(path)
 

@@ -475,3 +475,22 @@ def test_a_stage_may_start_once_the_outputs_it_reads_are_written(monkeypatch):
     monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
     results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
     assert [r.stage for r in results] == ["a", "b", "c"]
+
+
+def test_outputs_are_made_durable_before_the_record_vouches_for_them(archive, monkeypatch):
+    import os
+
+    synced, real = [], os.fsync
+
+    def fsync(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    run_stage(ToyStage(), archive, NIGHT)
+    output = str(archive.path("toy_lines", night=NIGHT).resolve())
+    record = archive.provenance_path(NIGHT, "toy").resolve()
+    record_at = next(i for i, p in enumerate(synced) if Path(p).name.startswith(
+        f".{record.name}."))  # the record's temporary file, fsynced before its rename
+    assert output in synced[:record_at]
+    assert str(Path(output).parent) in synced[:record_at]  # and the rename into its folder
