@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from geometry import RigidTransform, SimilarityTransform
 from pipelines.simulate.render import FrameScene, render_frame
@@ -470,3 +472,20 @@ def test_16bit_and_float_frames_use_noise_relative_thresholds(field, dtype):
                 DetectParams(saturation_dnu=255 * 40.0 + 2000.0)).objects
     assert len(t) == 1
     assert np.hypot(t.iloc[0].x_px - 220, t.iloc[0].y_px - 285) < 1.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([np.uint8, np.uint16]),
+       st.sampled_from([2, 12, 256, 4096]), st.sampled_from(["none", "max", "first"]))
+def test_an_integer_frames_sky_and_noise_from_its_histogram_equal_the_samples(seed, dtype, hi,
+                                                                               exclude):
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, min(hi, np.iinfo(dtype).max + 1),
+                         size=(int(rng.integers(1, 50)), int(rng.integers(1, 50)))).astype(dtype)
+    ex = {"none": None, "max": float(np.iinfo(dtype).max), "first": float(image.flat[0])}[exclude]
+    if ex is not None and not (image != ex).any():
+        return
+    counted = sky_and_noise(image, step=1, exclude=ex)
+    sampled = sky_and_noise(image.astype(np.float32), step=1, exclude=ex)  # the float path
+    assert counted[0] == sampled[0]
+    assert counted[1] == pytest.approx(sampled[1], rel=1e-12)
