@@ -191,6 +191,12 @@ def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
     most = str(max(workers))
     eff = (rate[most] / (int(most) / int(min(workers)) * rate[str(min(workers))])
            if len(runs) > 1 else None)
+    # The fastest runs too, as timeit reports them: on a shared or virtual machine a slower run
+    # is the machine's doing (other tenants), not the code's, and the medians of few runs of
+    # each worker count can fall on a slow 1-worker and a fast 2-worker run or the reverse.
+    best = {k: n_pairs / min(r["seconds"] for r in v) for k, v in trials.items()}
+    eff_best = (best[most] / (int(most) / int(min(workers)) * best[str(min(workers))])
+                if len(runs) > 1 else None)
     rss = [r["driver_rss_mib"] for r in runs.values()] + [
         w for r in runs.values() for w in r["worker_rss_mib"]]
     return {
@@ -203,6 +209,8 @@ def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
         "stage_seconds": {k: {name: st["seconds"] for name, st in r["stages"].items()}
                           for k, r in runs.items()},
         "scaling_efficiency": eff,
+        "pairs_per_s_best": best,
+        "scaling_efficiency_best": eff_best,
         "cluster_start_s": {k: r["cluster_start_s"] for k, r in runs.items()},
         "night_minutes": {k: (NIGHT_PAIRS / v + runs[k]["cluster_start_s"]) / 60
                           for k, v in rate.items()},
@@ -230,16 +238,20 @@ def format_bench(b: dict) -> str:
     for k, v in b["pairs_per_s"].items():
         lines.append(f"  {k} worker{'s' if k != '1' else ' '}: {v:6.2f} pairs/s "
                      f"({b['seconds'][k]:.1f} s; cluster start {b['cluster_start_s'][k]:.1f} s "
-                     f"apart); a {NIGHT_PAIRS}-pair night: {b['night_minutes'][k]:.1f} min "
-                     f"(target {t['night_minutes']:.0f} min on 2 cores)")
+                     f"apart); a {NIGHT_PAIRS}-pair night: {b['night_minutes'][k]:.1f} min"
+                     + (f" (target {t['night_minutes']:.0f} min on 2 cores)" if k == "2"
+                        else ""))
     runs = b.get("all_seconds", {})
     if any(len(v) > 1 for v in runs.values()):
         lines.append("  runs (the median one is shown): " + "; ".join(
             f"{k} worker{'s' if k != '1' else ''} " + ", ".join(f"{s:.1f}" for s in v) + " s"
             for k, v in runs.items()))
     if b["scaling_efficiency"] is not None:
-        lines.append(f"  scaling efficiency: {b['scaling_efficiency']:.0%} (target "
-                     f"{t['scaling_efficiency']:.0%})")
+        best = b.get("scaling_efficiency_best")
+        lines.append(f"  scaling efficiency: {b['scaling_efficiency']:.0%} of the median runs"
+                     + (f", {best:.0%} of the fastest" if best is not None and
+                        any(len(v) > 1 for v in runs.values()) else "")
+                     + f" (target {t['scaling_efficiency']:.0%})")
     lines.append(f"  peak memory: {b['peak_rss_mib']:.0f} MiB in any process (target < "
                  f"{t['peak_rss_mib']:.0f} MiB per worker)")
     return "\n".join(lines)

@@ -29,6 +29,7 @@ def test_bench_json_has_the_fields_other_tools_read(bench_json):
     assert b["end_to_end_s_per_pair"] > 0
     assert set(b["pairs_per_s"]) == {"1", "2"} and all(v > 0 for v in b["pairs_per_s"].values())
     assert 0 < b["scaling_efficiency"] < 2
+    assert 0 < b["scaling_efficiency_best"] < 2 and set(b["pairs_per_s_best"]) == {"1", "2"}
     assert b["peak_rss_mib"] > 50 and len(b["worker_rss_mib"]["2"]) == 2
 
 
