@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,6 +123,7 @@ class _Tables:
 
 
 _CACHE: dict[tuple, _Tables] = {}
+_LOCK = threading.Lock()
 
 
 def _tables(io) -> _Tables:
@@ -131,15 +133,19 @@ def _tables(io) -> _Tables:
             for k in ("pairs", "predictions", "detections", "pair_status")]
     key = tuple((str(r.path), r.path.stat().st_mtime_ns, r.path.stat().st_size)
                 if r is not None else None for r in refs)
-    if key not in _CACHE:
+    tables = _CACHE.get(key)
+    if tables is None:
         pairs = io.read_one("pairs").to_pandas()
         pred = io.read_one("predictions").to_pandas()
         det = io.read_one("detections").to_pandas()
         status = io.read_one("pair_status").to_pandas()
         frames = frame_table(pred, det, status)
-        _CACHE.clear()
-        _CACHE[key] = _Tables(object_table(frames, pred, pairs), frames, det, status)
-    return _CACHE[key]
+        tables = _Tables(object_table(frames, pred, pairs), frames, det, status)
+        with _LOCK:  # a few nights' worth: nights run side by side in one driver
+            while len(_CACHE) >= 4:
+                _CACHE.pop(next(iter(_CACHE)))
+            _CACHE[key] = tables
+    return tables
 
 
 def _calibration(io) -> pd.DataFrame | None:
