@@ -27,11 +27,13 @@ def table_frame(io, connection: str) -> pd.DataFrame | None:
     path = refs[0].path
     st = os.stat(path)
     key = (str(path), st.st_size, st.st_mtime_ns)
-    if key not in _FRAMES:
+    frame = _FRAMES.get(key)
+    if frame is None:  # (another thread's stage may clear the cache meanwhile: keep our own)
+        frame = io.read(refs[0]).to_pandas()
         if len(_FRAMES) >= _LIMIT:
             _FRAMES.clear()
-        _FRAMES[key] = io.read(refs[0]).to_pandas()
-    return _FRAMES[key]
+        _FRAMES[key] = frame
+    return frame
 
 
 def rows_where(df: pd.DataFrame, column: str, value) -> pd.DataFrame:
