@@ -431,6 +431,78 @@ def test_a_spike_with_a_noise_hit_beside_it_stays_an_artifact():
         assert not rescued.any() and links == []
 
 
+def test_a_streak_that_crosses_a_saturated_stars_spike_is_detected_without_it(field):
+    """A streak crossing a spike 60 px from a saturated core (a third of its length from its
+    end) joins it into one component,
+    which is neither radial nor a streak; the spike's pixels go and the streak is detected
+    on its own line, at its own centre, not tentatively."""
+    xy, flux = field
+    star = np.array([320.0, 240.0])
+    ray, across = np.array([np.cos(0.3), np.sin(0.3)]), np.array([-np.sin(0.3), np.cos(0.3)])
+    cross = star + 60.0 * ray  # on the left frame's spike at 0.3 rad
+    mid = cross - 20.0 * across  # (the right frame's spike passes 21 px from it, on the +)
+    seg = _streak(*(mid - 30.0 * across), *(mid + 30.0 * across))
+    away = np.min(np.hypot(*(xy[:, None, :] - seg[None]).transpose(2, 0, 1)), axis=1) > 15
+    xy2 = np.vstack([xy[away], star])
+    flux2 = np.concatenate([flux[away], [1500.0 * 10 ** (-0.4 * (6.0 - 12.0))]])
+    left = _frame(None, xy2, flux2, [seg], seed=1, spike=0.3)
+    right = _frame(None, T_LR.apply(xy2), flux2, seed=2, spike=1.1)
+    assert (left == 255).sum() > 100  # saturated, with spikes
+    t = _detect(left, right, T_LR.matrix).objects
+    near = t[np.hypot(t.x_px - mid[0], t.y_px - mid[1]) < 40]
+    assert len(near) == 1, t
+    c = near.iloc[0]
+    assert np.hypot(c.x_px - mid[0], c.y_px - mid[1]) < 2.0
+    assert abs(((c.angle_deg - np.degrees(0.3 + np.pi / 2)) + 90) % 180 - 90) < 5
+    assert 50 < c.length_px < 65 and c.width_px < 6 and not c.tentative
+
+
+def _spike_and_streak(sat_values):
+    """A star at (50, 50) (core radius 3), a 3 px spike from it along +x to x = 110 and a
+    streak crossing the spike at x = 90: one component."""
+    from stages.difference.saturation import SaturatedStars
+
+    core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
+    sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
+                         np.array([3.0]), 4.0, 2.0, 6.0, 0.3, flat_frac=0.9)
+    spike, streak = _bar(54, 110, 49, 51), _bar(89, 91, 20, 80)
+    pts = np.unique(np.column_stack([np.concatenate([spike[0], streak[0]]),
+                                     np.concatenate([spike[1], streak[1]])]), axis=0)
+    xs, ys = pts[:, 0].astype(float), pts[:, 1].astype(float)
+    on_spike = (np.abs(ys - 50) <= 1) & (xs >= 54)
+    values = np.where(on_spike & ((xs < 89) | (xs > 91)), sat_values(xs), 30.0)
+    return sat, xs, ys, values, on_spike
+
+
+def test_a_spike_joined_to_a_streak_is_cut_from_it():
+    """The pixels on the spike's ray (within the radial tolerance) are the spike's; the
+    streak keeps all its others."""
+    sat, xs, ys, values, on_spike = _spike_and_streak(lambda x: 80.0 * np.exp(-(x - 50) / 20))
+    spike = sat.spike_pixels(xs, ys, np.zeros(len(xs), np.int64), values)
+    assert spike[on_spike].all()
+    assert not spike[np.abs(ys - 50) > 2].any()
+
+
+def test_a_ray_that_does_not_fade_is_no_spike():
+    """The same shape with the ray as bright far from the star as near it (a streak through
+    the core, not a spike): nothing is cut."""
+    sat, xs, ys, values, _ = _spike_and_streak(lambda x: np.full(len(x), 30.0))
+    assert not sat.spike_pixels(xs, ys, np.zeros(len(xs), np.int64), values).any()
+
+
+def test_a_streak_passing_a_star_alone_keeps_every_pixel():
+    """A streak through a star's zone, 9 px from the core, with nothing joined to it: the
+    pixels nearest the star lie on a ray, but they are not a spike of their own."""
+    from stages.difference.saturation import SaturatedStars
+
+    core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
+    sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
+                         np.array([3.0]), 4.0, 2.0, 6.0, 0.3, flat_frac=0.9)
+    xs, ys = _bar(58, 60, 20, 80)
+    labels = np.zeros(len(xs), np.int64)
+    assert not sat.spike_pixels(xs, ys, labels, np.full(len(xs), 30.0)).any()
+
+
 @pytest.mark.parametrize("brightness", [240.0, 600.0])
 def test_a_saturated_satellite_is_no_star(field, brightness):
     """A flaring satellite saturates (paper Fig. 15) but has no counterpart in the other frame

@@ -139,6 +139,11 @@ def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DetectParams, *,
     if keep_images:
         images = {"foreground": fg, "background": bg, "candidates": (xs.copy(), ys.copy())}
     labels = label_pixels(xs, ys)
+    if sat is not None and len(labels):
+        spike = sat.spike_pixels(xs, ys, labels, d)
+        if spike.any():  # a streak joined to a star's spike: the spike goes, the rest stays
+            xs, ys, d = xs[~spike], ys[~spike], d[~spike]
+            labels = label_pixels(xs, ys)
     big = np.bincount(labels, minlength=1)[labels] >= min_pixels if len(labels) else labels > 0
     tentative = np.zeros(len(xs), bool)
     links: list = []

@@ -27,7 +27,11 @@ smaller groups are hot pixels and cosmic-ray hits, from which nothing spreads):
   its saturated pixels, r the core radius: the brighter the star, the farther out its spikes
   and trail differ between the frames; ~15 px for r = 2.5 px, ~110 px for r = 7 px) and its
   principal axis passes within ``r + saturation_radial_tol_px`` of the centre; or when it is
-  compact and starts at the star.
+  compact and starts at the star;
+- a component that starts at the star and is one of its spikes joined to something else (a
+  streak that crosses the spike) first loses the spike's pixels, those on the ray from the
+  core along which most of its pixels lie (:meth:`SaturatedStars.spike_pixels`); what is
+  left is judged as any other component.
 
 A satellite that passes beside a bright star keeps all of its pixels except those on the core;
 one whose streak starts at a bright star's core and points away from it is lost (rare), and so
@@ -126,6 +130,69 @@ class SaturatedStars:
                     self.radius[k] + self.radial_tol_px) and not self._flat(
                     xs, ys, g, comp, k, values):
                 out[comp] = k
+        return out
+
+    def spike_pixels(self, xs, ys, labels, values=None) -> np.ndarray:
+        """Per pixel: on a saturated star's spike inside a component that is more than it.
+
+        A streak that crosses a spike (or a bleed trail) joins it into one component, which
+        is then neither radial nor a streak (its centroid lies between them), so the radial
+        test cannot drop the spike without the streak. Per component that starts at a star
+        (:meth:`_starts`): the spike is the ray from the star's centre along which most of
+        its pixels lie (1-degree bins of their direction from the centre), its pixels those
+        within ``radial_tol_px`` of that ray. They are dropped only when the ray's pixels
+        away from the rest of the component (more than ``radial_tol_px + 1`` px from any
+        other pixel) are a spike of their own: at least ``_SPIKE_MIN_PX`` of them, spanning
+        at least ``_SPIKE_MIN_LEN`` times the ray's full width along it, and starting within
+        the star's zone; and the rest of the component is at least ``_SPIKE_MIN_PX`` pixels;
+        and, with the difference ``values``, the ray fades away from the star (a streak
+        through the core does not: the flat test of :meth:`radial_components`).
+        A streak that merely points near a star, or crosses its zone with nothing else,
+        keeps all of its pixels (the rest of its treatment is :meth:`radial_stars`').
+        """
+        xs = np.asarray(xs, float)
+        ys = np.asarray(ys, float)
+        g = np.asarray(labels, np.int64)
+        out = np.zeros(len(g), bool)
+        if len(self) == 0 or len(g) == 0:
+            return out
+        hit, star = self._starts(xs, ys)
+        if not hit.any():
+            return out
+        zone = self.grow_px + self.gap_px + self.zone_scale * self.radius ** 3
+        tol = float(self.radial_tol_px)
+        for comp, k in sorted(set(zip(g[hit].tolist(), star[hit].tolist(), strict=True))):
+            mine = np.flatnonzero(g == comp)
+            if len(mine) < 2 * _SPIKE_MIN_PX:
+                continue
+            dx = xs[mine] - self.centre[k, 0]
+            dy = ys[mine] - self.centre[k, 1]
+            phi = np.arctan2(dy, dx)
+            hist = np.bincount(np.floor(np.degrees(phi) + 180.0).astype(np.int64) % 360,
+                               minlength=360)
+            peak = int(np.argmax(hist))
+            near = np.abs(np.angle(np.exp(1j * (phi - np.radians(peak + 0.5 - 180.0))))
+                          ) <= np.radians(1.5)
+            ray = np.angle(np.mean(np.exp(1j * phi[near])))
+            along = dx * np.cos(ray) + dy * np.sin(ray)
+            across = np.abs(-dx * np.sin(ray) + dy * np.cos(ray))
+            band = (along > 0) & (across <= tol)
+            rest = ~band
+            if band.sum() < _SPIKE_MIN_PX or rest.sum() < _SPIKE_MIN_PX:
+                continue
+            d, _ = cKDTree(np.column_stack([xs[mine][rest], ys[mine][rest]])).query(
+                np.column_stack([xs[mine][band], ys[mine][band]]))
+            alone = d > tol + 1.0
+            if alone.sum() < _SPIKE_MIN_PX:
+                continue
+            a = along[band][alone]
+            if (a.max() - a.min() < _SPIKE_MIN_LEN * (2 * tol + 1)
+                    or along[band].min() > zone[k]):
+                continue
+            if self._flat(xs[mine], ys[mine], band.astype(np.int64), 1, k,
+                          None if values is None else np.asarray(values)[mine]):
+                continue
+            out[mine[band]] = True
         return out
 
     def _starts(self, xs, ys) -> tuple[np.ndarray, np.ndarray]:
@@ -241,6 +308,10 @@ class SaturatedStars:
         if near.all() or not near.any():
             return False
         return bool(np.mean(v[~near]) >= self.flat_frac * np.mean(v[near]))
+
+
+_SPIKE_MIN_PX = 10  # see SaturatedStars.spike_pixels
+_SPIKE_MIN_LEN = 4.0
 
 
 def _moments(xs, ys, g, G):

@@ -388,8 +388,9 @@ class DifferenceStage(Stage):
     name = "difference"
     # 3: mirrored star transforms; 4: streaks that cross a saturated star; 5: tentative
     # candidates (streak parts near a saturated star that its artifact filter would drop);
-    # 6: thresholds relative to each frame's sky level and noise by default
-    version = "6"
+    # 6: thresholds relative to each frame's sky level and noise by default; 7: a streak
+    # joined to a saturated star's spike loses the spike, not its candidacy
+    version = "7"
     inputs = {
         "pairs": Connection("pairs", "which frames form each pair"),
         "calibrations": Connection("calibrations", "per frame: did star matching succeed"),

@@ -85,7 +85,7 @@ class RematchStage(Stage):
     """Cold star re-match and one re-differencing of each pair with too many candidates."""
 
     name = "rematch"
-    version = "4"  # 3: difference v5 for the retried pairs (tentative candidates); 4: v6
+    version = "5"  # 3: difference v5 for the retried pairs (tentative candidates); 4: v6; 5: v7
     inputs = {
         "manifest": Connection("night_manifest", "the cameras' focal lengths",
                                prerequisite=True),
