@@ -200,6 +200,9 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
             continue
         del running[name]
         if kind == "failed":
+            if error is not None:  # the first is raised; the others must not go unseen
+                log.error("night %s: stage %s failed too: %s: %s", night, name,
+                          type(value).__name__, value)
             error = error or value
         else:
             done[name] = value

@@ -357,9 +357,10 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
             try:
                 _read_headers(io)
                 planned = (stage.units(io),)
-            finally:
-                _remember_hashes(hashing, archive)
-                hashing = None
+            except Exception:  # noqa: BLE001 - met again, with its message, if the stage runs
+                planned = None
+            _remember_hashes(hashing, archive)
+            hashing = None
         inputs = input_records(stage, archive, night, refs)
         current, why = _is_current(previous, stage, params, inputs, archive)
         if current:
@@ -389,10 +390,7 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
             unit_times = _run_units(stage, io, units, params, seen,
                                     executor or SerialExecutor(), progress, sent)
     except BaseException:
-        if hashing is not None:  # other stages may wait for these files: finish, keep them
-            with contextlib.suppress(Exception):
-                _remember_hashes(hashing, archive)
-        raise
+        raise  # the hashes under way finish and are released by their own thread
     written = sorted(set(io.written))
     sync_files(r.path for r in written)  # before anything vouches for them
     if previous is not None and out is None:
@@ -406,10 +404,11 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
         if hashing is not None:
             _remember_hashes(hashing, archive)
         inputs = known[0] if known else input_records(stage, archive, night, refs)
-        changed = [p for p, ident in _identities(refs, archive).items() if seen.get(p) != ident]
-        if changed:
-            raise ContractError(f"stage {stage.name}: input {changed[0]} changed while the stage "
-                                f"ran ({len(changed)} inputs); no record written, run it again")
+    changed = [p for p, ident in _identities(refs, archive).items() if seen.get(p) != ident]
+    if changed:
+        raise ContractError(f"stage {stage.name}: input {changed[0]} changed or vanished while "
+                            f"the stage ran ({len(changed)} inputs); no record written, run it "
+                            "again")
     finished = time.time()
     if record:
         prov.write_record(rec_path, {
@@ -453,12 +452,18 @@ def _read_headers(io: ArchiveIO) -> None:
 
 
 def _identities(refs: dict[str, list], archive: Archive) -> dict[str, tuple]:
-    """(size, mtime) of every input by path under the root: what a rewrite changes."""
+    """(inode, size, mtime, ctime) of every input by path under the root: any rewrite changes
+    them (an atomic write gives a new inode; a restored mtime still leaves a new ctime)."""
     out = {}
     for found in refs.values():
         for ref in found:
-            st = os.stat(ref.path)
-            out[os.path.relpath(ref.path, archive.root)] = (st.st_size, st.st_mtime_ns)
+            rel = os.path.relpath(ref.path, archive.root)
+            try:
+                st = os.stat(ref.path)
+            except FileNotFoundError:
+                out[rel] = None
+                continue
+            out[rel] = (st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
     return dict(sorted(out.items()))
 
 
@@ -499,7 +504,14 @@ def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor,
     except BaseException:
         _release(todo, mine)
         raise
-    return _Hashing(results, todo, mine, list(waits.values()))
+    hashing = _Hashing(todo, mine, list(waits.values()))
+    # The hashes are taken in as they arrive, by a thread of their own: other stages waiting
+    # for these files go on as soon as they are known, whatever this stage does meanwhile
+    # (or if it fails), and the files are always released.
+    hashing.thread = threading.Thread(target=_collect_hashes, args=(hashing, results, archive),
+                                      name=f"{night}-{stage.name}-hashes", daemon=True)
+    hashing.thread.start()
+    return hashing
 
 
 _INFLIGHT: dict[str, threading.Event] = {}
@@ -510,10 +522,11 @@ _INFLIGHT_LOCK = threading.Lock()
 class _Hashing:
     """Hashes under way on the workers: this stage's, and other stages' it waits for."""
 
-    results: Any
     todo: list[str]
     done: threading.Event
     waits: list[threading.Event]
+    thread: threading.Thread | None = None
+    error: BaseException | None = None
 
 
 def _release(paths: list[str], event: threading.Event) -> None:
@@ -524,17 +537,29 @@ def _release(paths: list[str], event: threading.Event) -> None:
     event.set()
 
 
-def _remember_hashes(hashing: _Hashing, archive: Archive) -> None:
+def _collect_hashes(hashing: _Hashing, results, archive: Archive) -> None:
     try:
-        for batch in hashing.results:
+        for batch in results:
             for p, (ino, nbytes, mtime), digest in batch:
                 st = os.stat(p)
                 if (st.st_ino, st.st_size, st.st_mtime_ns) == (ino, nbytes, mtime):
                     prov.remember(Path(p), st, digest, archive.root)
+    except BaseException as exc:  # noqa: BLE001 - the stage sees it in _remember_hashes
+        hashing.error = exc
     finally:
         _release(hashing.todo, hashing.done)
+
+
+def _remember_hashes(hashing: _Hashing, archive: Archive) -> None:
+    """Wait until this stage's hashes and those it shares with other stages are known (a
+    file whose hash failed is hashed again here, by input_records)."""
+    if hashing.thread is not None:
+        hashing.thread.join()
     for event in hashing.waits:
         event.wait()
+    if hashing.error is not None:
+        log.warning("hashing inputs on the cluster failed (%s); hashing them here",
+                    hashing.error)
 
 
 def _sweep_temporaries(stage: Stage, target: Archive, night: str) -> None:

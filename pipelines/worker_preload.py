@@ -5,12 +5,10 @@ already runs one worker per core (two workers with a thread pool each on two cor
 quarter of the time in contention)."""
 
 import cv2
-import matplotlib
+import matplotlib.backends.backend_agg  # noqa: F401
+import matplotlib.figure  # noqa: F401
 
 import geometry  # noqa: F401
 import stages  # noqa: F401
-
-matplotlib.use("Agg")
-import matplotlib.pyplot  # noqa: E402, F401
 
 cv2.setNumThreads(1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -399,13 +400,15 @@ def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monk
             calls = list(calls)
             for args in calls:
                 sent.extend(Path(p).name for p in args[0])
-            return (fn(*args) for args in calls)
+            return (gate.wait(10) and fn(*args) for args in calls)  # still under way
 
     monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
         type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
+    gate = threading.Event()
     first = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
     second = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
     assert second is not None and not second.todo and second.waits  # waits for the first
+    gate.set()
     runner._remember_hashes(first, archive)
     runner._remember_hashes(second, archive)
     assert sorted(sent) == sorted(f"extra{i}.txt" for i in range(12))
@@ -450,7 +453,7 @@ def test_an_input_rewritten_while_the_stage_runs_leaves_no_record(archive, monke
         tle.write_text(tle.read_text() + "one more line\n")
 
     monkeypatch.setattr(ToyStage, "run_night", rewrite_meanwhile)
-    with pytest.raises(ContractError, match="changed while the stage ran"):
+    with pytest.raises(ContractError, match="changed or vanished while the stage ran"):
         run_stage(ToyStage(), archive, NIGHT)
     assert not archive.provenance_path(NIGHT, "toy").exists()
 
@@ -494,3 +497,33 @@ def test_outputs_are_made_durable_before_the_record_vouches_for_them(archive, mo
         f".{record.name}."))  # the record's temporary file, fsynced before its rename
     assert output in synced[:record_at]
     assert str(Path(output).parent) in synced[:record_at]  # and the rename into its folder
+
+
+def test_a_stage_waiting_for_shared_hashes_is_not_held_by_the_stage_that_sent_them(
+        archive, no_hash_memo, monkeypatch):
+    """The sender may fail or be slow; its hashes are released as they arrive."""
+    from pipelines import runner
+
+    for i in range(12):
+        archive.path("tle", night=NIGHT).with_name(f"extra{i}.txt").write_text(str(i))
+
+    class TwoWorkers:
+        workers = 2
+
+        def map_unordered(self, fn, calls, priority=0):
+            calls = list(calls)
+            return (gate.wait(10) and fn(*args) for args in calls)
+
+    monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
+        type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
+    gate = threading.Event()
+    sender = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    waiter = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    assert sender.todo and waiter.waits
+    gate.set()  # the workers finish
+    # the sender never calls _remember_hashes (it failed): the waiter still goes on
+    done = threading.Event()
+    threading.Thread(target=lambda: (runner._remember_hashes(waiter, archive), done.set()),
+                     daemon=True).start()
+    assert done.wait(10)
+    assert not runner._INFLIGHT

@@ -15,25 +15,25 @@ __all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure"]
 def _png(fig) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _plt():
-    import matplotlib
+def _figure(**kw):
+    """A figure of its own, drawn with Agg, without pyplot: pyplot's figure registry is
+    global and not thread-safe, and figures are drawn in threads (nights side by side in one
+    process, a multi-threaded dask worker)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def range_plot(name: str, frames: pd.DataFrame) -> str:
     """Range against time: predicted (line) and measured (dots, 1-sigma bars), Figs. 16-18."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.0, 3.2))
+    fig = _figure(figsize=(6.0, 3.2))
+    ax = fig.subplots()
     vis = frames[frames.in_both].sort_values("t_mid")
     det = frames[frames.detected].sort_values("t_mid")
     t0 = frames.t_mid.min()
@@ -52,8 +52,8 @@ def range_plot(name: str, frames: pd.DataFrame) -> str:
 
 
 def calibration_plot(cal: pd.DataFrame) -> str:
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.0, 3.0))
+    fig = _figure(figsize=(6.0, 3.0))
+    ax = fig.subplots()
     for station, g in cal.groupby("station"):
         g = g.sort_values("t_mid")
         ok = g.status == "ok"
@@ -69,8 +69,8 @@ def calibration_plot(cal: pd.DataFrame) -> str:
 
 
 def cutout_figure(title: str, left: np.ndarray, right: np.ndarray, pl, pr) -> str:
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(4.0, 2.2))
+    fig = _figure(figsize=(4.0, 2.2))
+    axes = fig.subplots(1, 2)
     for ax, img, pt, side in ((axes[0], left, pl, "left"), (axes[1], right, pr, "right")):
         lo, hi = np.percentile(img, [5, 99.5]) if img.size else (0, 1)
         ax.imshow(img, cmap="gray", vmin=lo, vmax=max(hi, lo + 1), origin="upper")
