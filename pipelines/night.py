@@ -141,36 +141,29 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     ``pair``). Without a cluster, in order, one at a time. The first error stops new stages
     and is raised once the running ones have finished (their outputs and records stay valid).
     """
-    events: queue.Queue = queue.Queue()
     producers = _producers()
     names = {cls.name for cls in stages}
 
-    def one(cls: type[Stage]) -> None:
-        _current.night = night  # this thread's log lines go to the night's log
+    def run(cls: type[Stage], **hooks) -> RunResult:
         # stages of this run, run (or found current) before this one: no need to check them
         upstream = {producers.get(c.artifact) for c in cls.inputs.values()} - {None, cls.name}
+        return run_stage(cls(configs.get(cls.name)), archive, night, force=force,
+                         executor=executor, progress=progress,
+                         upstream_checked=upstream <= names, **hooks)
+
+    if getattr(executor, "workers", 1) <= 1 or len(stages) <= 1:
+        return [run(cls) for cls in stages]
+    events: queue.Queue = queue.Queue()
+
+    def one(cls: type[Stage]) -> None:
+        _current.night = night  # this thread's log lines go to the night's log
         try:
-            result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
-                               executor=executor, progress=progress,
-                               dispatched=lambda: events.put(("sent", cls.name, None)),
-                               outputs_ready=lambda: events.put(("ready", cls.name, None)),
-                               upstream_checked=upstream <= names)
+            result = run(cls, dispatched=lambda: events.put(("sent", cls.name, None)),
+                         outputs_ready=lambda: events.put(("ready", cls.name, None)))
         except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
             events.put(("failed", cls.name, exc))
         else:
             events.put(("done", cls.name, result))
-
-    if getattr(executor, "workers", 1) <= 1 or len(stages) <= 1:
-        results = []
-        for cls in stages:
-            one(cls)
-            kind, _, value = events.get()
-            while kind in ("sent", "ready"):
-                kind, _, value = events.get()
-            if kind == "failed":
-                raise value
-            results.append(value)
-        return results
     deps = stage_dependencies(stages)
     todo = [cls for cls in stages]
     done: dict[str, RunResult] = {}

@@ -359,7 +359,7 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
                 planned = (stage.units(io),)
             except Exception:  # noqa: BLE001 - met again, with its message, if the stage runs
                 planned = None
-            _remember_hashes(hashing, archive)
+            _await_hashes(hashing, archive)
             hashing = None
         inputs = input_records(stage, archive, night, refs)
         current, why = _is_current(previous, stage, params, inputs, archive)
@@ -381,16 +381,14 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
             dispatched()
         record_inputs()
 
-    try:
-        units = planned[0] if planned is not None else stage.units(io)
-        unit_times: list[tuple[str, float, int]] = []
-        if units is None:
-            stage.run_night(io)
-        else:
-            unit_times = _run_units(stage, io, units, params, seen,
-                                    executor or SerialExecutor(), progress, sent)
-    except BaseException:
-        raise  # the hashes under way finish and are released by their own thread
+    # (on an error, hashes under way finish and are released by their own thread)
+    units = planned[0] if planned is not None else stage.units(io)
+    unit_times: list[tuple[str, float, int]] = []
+    if units is None:
+        stage.run_night(io)
+    else:
+        unit_times = _run_units(stage, io, units, params, seen, executor or SerialExecutor(),
+                                progress, sent)
     written = sorted(set(io.written))
     sync_files(r.path for r in written)  # before anything vouches for them
     if previous is not None and out is None:
@@ -402,7 +400,7 @@ def run_stage(stage: Stage, archive: Archive, night: str, *, force: bool = False
         outputs_ready()
     if inputs is None:
         if hashing is not None:
-            _remember_hashes(hashing, archive)
+            _await_hashes(hashing, archive)
         inputs = known[0] if known else input_records(stage, archive, night, refs)
     changed = [p for p, ident in _identities(refs, archive).items() if seen.get(p) != ident]
     if changed:
@@ -473,7 +471,7 @@ def _prefetch_hashes(stage: Stage, archive: Archive, night: str, executor,
     here: the first run of a night must read every frame once for provenance (~8 ms a frame).
     ``background``: after any other work sent to the cluster (the stage's own units), so
     that hashing fills the workers' idle time at the end of a stage.
-    Returns the results to come (for :func:`_remember_hashes`), or None if nothing is sent."""
+    Returns the results to come (for :func:`_await_hashes`), or None if nothing is sent."""
     workers = getattr(executor, "workers", 1)
     if executor is None or workers <= 1 or not getattr(executor, "ready", True):
         return None  # no cluster, or one still starting: hashing here overlaps its start
@@ -544,13 +542,13 @@ def _collect_hashes(hashing: _Hashing, results, archive: Archive) -> None:
                 st = os.stat(p)
                 if (st.st_ino, st.st_size, st.st_mtime_ns) == (ino, nbytes, mtime):
                     prov.remember(Path(p), st, digest, archive.root)
-    except BaseException as exc:  # noqa: BLE001 - the stage sees it in _remember_hashes
+    except BaseException as exc:  # noqa: BLE001 - the stage sees it in _await_hashes
         hashing.error = exc
     finally:
         _release(hashing.todo, hashing.done)
 
 
-def _remember_hashes(hashing: _Hashing, archive: Archive) -> None:
+def _await_hashes(hashing: _Hashing, archive: Archive) -> None:
     """Wait until this stage's hashes and those it shares with other stages are known (a
     file whose hash failed is hashed again here, by input_records)."""
     if hashing.thread is not None:

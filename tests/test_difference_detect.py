@@ -546,18 +546,42 @@ def test_16bit_and_float_frames_use_noise_relative_thresholds(field, dtype):
     assert np.hypot(t.iloc[0].x_px - 220, t.iloc[0].y_px - 285) < 1.0
 
 
+def _sky_and_noise_by_numpy(image, exclude):
+    """The statistics of sky_and_noise written out on the raw sample, as its docstring says."""
+    sample = np.asarray(image, np.float64).ravel()
+    sample = sample[np.isfinite(sample)]
+    if exclude is not None:
+        sample = sample[sample != exclude]
+    med = float(np.median(sample))
+    sigma = float(np.median(np.abs(sample - med))) * 1.4826
+    if not sigma > 0:
+        sigma = max(float(np.std(sample)), 1e-6)
+    for _ in range(3):
+        core = sample[np.abs(sample - med) <= 3.0 * sigma]
+        if core.size < 2:
+            break
+        sigma = max(float(np.std(core)) / 0.9866, 1e-6)
+    return med, sigma
+
+
 @settings(max_examples=200, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.sampled_from([np.uint8, np.uint16]),
+@given(st.integers(0, 2**32 - 1), st.sampled_from([np.uint8, np.uint16, np.float32]),
        st.sampled_from([2, 12, 256, 4096]), st.sampled_from(["none", "max", "first"]))
-def test_an_integer_frames_sky_and_noise_from_its_histogram_equal_the_samples(seed, dtype, hi,
-                                                                               exclude):
+def test_sky_and_noise_are_the_median_and_clipped_deviation_of_the_sample(seed, dtype, hi,
+                                                                          exclude):
     rng = np.random.default_rng(seed)
-    image = rng.integers(0, min(hi, np.iinfo(dtype).max + 1),
-                         size=(int(rng.integers(1, 50)), int(rng.integers(1, 50)))).astype(dtype)
-    ex = {"none": None, "max": float(np.iinfo(dtype).max), "first": float(image.flat[0])}[exclude]
+    shape = (int(rng.integers(1, 50)), int(rng.integers(1, 50)))
+    if dtype == np.float32:
+        image = (rng.normal(hi / 4, hi / 16 + 0.5, size=shape)).astype(np.float32)
+        top = float(image.max())
+    else:
+        top = min(hi, np.iinfo(dtype).max + 1)
+        image = rng.integers(0, top, size=shape).astype(dtype)
+        top = float(np.iinfo(dtype).max)
+    ex = {"none": None, "max": top, "first": float(image.flat[0])}[exclude]
     if ex is not None and not (image != ex).any():
         return
-    counted = sky_and_noise(image, step=1, exclude=ex)
-    sampled = sky_and_noise(image.astype(np.float32), step=1, exclude=ex)  # the float path
-    assert counted[0] == sampled[0]
-    assert counted[1] == pytest.approx(sampled[1], rel=1e-12)
+    med, sigma = sky_and_noise(image, step=1, exclude=ex)
+    want = _sky_and_noise_by_numpy(image, ex)
+    assert med == pytest.approx(want[0], rel=1e-12, abs=1e-12)
+    assert sigma == pytest.approx(want[1], rel=1e-9)

@@ -291,7 +291,7 @@ def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo, mo
 
     monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
         type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
-    runner._remember_hashes(runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers()),
+    runner._await_hashes(runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers()),
                             archive)
     assert sorted(on_workers) == sorted(f"extra{i}.txt" for i in range(12))
     no_hash_memo.clear()
@@ -409,8 +409,8 @@ def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monk
     second = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
     assert second is not None and not second.todo and second.waits  # waits for the first
     gate.set()
-    runner._remember_hashes(first, archive)
-    runner._remember_hashes(second, archive)
+    runner._await_hashes(first, archive)
+    runner._await_hashes(second, archive)
     assert sorted(sent) == sorted(f"extra{i}.txt" for i in range(12))
 
 
@@ -521,9 +521,9 @@ def test_a_stage_waiting_for_shared_hashes_is_not_held_by_the_stage_that_sent_th
     waiter = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
     assert sender.todo and waiter.waits
     gate.set()  # the workers finish
-    # the sender never calls _remember_hashes (it failed): the waiter still goes on
+    # the sender never calls _await_hashes (it failed): the waiter still goes on
     done = threading.Event()
-    threading.Thread(target=lambda: (runner._remember_hashes(waiter, archive), done.set()),
+    threading.Thread(target=lambda: (runner._await_hashes(waiter, archive), done.set()),
                      daemon=True).start()
     assert done.wait(10)
     assert not runner._INFLIGHT

@@ -144,24 +144,19 @@ def sky_and_noise(image: np.ndarray, step: int = 7,
     :func:`no_data_value`: most of the frame where the fields overlap little) and non-finite
     ones are left out.
     """
-    if image.dtype in (np.uint8, np.uint16):
-        return _sky_and_noise_counts(image[::step, ::step], exclude)
-    sample = np.asarray(image[::step, ::step], np.float64).ravel()
-    sample = sample[np.isfinite(sample)]
+    sample = np.asarray(image[::step, ::step]).ravel()
+    if sample.dtype in (np.uint8, np.uint16):
+        # the histogram: a tenth of the cost of sorting (four calls a pair)
+        counts = np.bincount(sample).astype(np.float64)
+        values = np.arange(counts.size, dtype=np.float64)
+    else:
+        sample = sample[np.isfinite(sample)].astype(np.float64)
+        values, n = np.unique(sample, return_counts=True)
+        counts = n.astype(np.float64)
     if exclude is not None:
-        sample = sample[sample != exclude]
-    if sample.size == 0:
-        return 0.0, 1.0
-    med = float(np.median(sample))
-    sigma = float(np.median(np.abs(sample - med))) * 1.4826
-    if not sigma > 0:  # a flat or nearly flat image
-        sigma = max(float(np.std(sample)), 1e-6)
-    for _ in range(3):
-        core = sample[np.abs(sample - med) <= 3.0 * sigma]
-        if core.size < 2:
-            break
-        sigma = max(float(np.std(core)) / 0.9866, 1e-6)
-    return med, sigma
+        counts[values == exclude] = 0.0
+    keep = counts > 0
+    return _sky_and_noise_of(values[keep], counts[keep])
 
 
 def _weighted_median(values: np.ndarray, counts: np.ndarray) -> float:
@@ -173,16 +168,9 @@ def _weighted_median(values: np.ndarray, counts: np.ndarray) -> float:
     return (float(lo) + float(hi)) / 2.0
 
 
-def _sky_and_noise_counts(sample: np.ndarray, exclude: float | None) -> tuple[float, float]:
-    """:func:`sky_and_noise` of an integer sample from its histogram: the same statistics
-    (order statistics exactly, moments to rounding) at a tenth of the cost, ~0.3 ms instead
-    of ~3 ms for four calls a pair."""
-    counts = np.bincount(np.asarray(sample).ravel(), minlength=1).astype(np.float64)
-    if exclude is not None and 0 <= exclude < counts.size and exclude == int(exclude):
-        counts[int(exclude)] = 0.0
-    keep = counts > 0
-    values = np.flatnonzero(keep).astype(np.float64)
-    counts = counts[keep]
+def _sky_and_noise_of(values: np.ndarray, counts: np.ndarray) -> tuple[float, float]:
+    """:func:`sky_and_noise` of the sample in which ``values`` (sorted, distinct) occur
+    ``counts`` times."""
     if values.size == 0:
         return 0.0, 1.0
     med = _weighted_median(values, counts)

@@ -129,8 +129,8 @@ _LOCK = threading.Lock()
 def _tables(io) -> _Tables:
     """Table 2 and the per-frame table, computed once per process and set of inputs (every
     figure unit and the merge need them)."""
-    refs = [io.refs(k)[0] if io.refs(k) else None
-            for k in ("pairs", "predictions", "detections", "pair_status")]
+    found = [io.refs(k) for k in ("pairs", "predictions", "detections", "pair_status")]
+    refs = [f[0] if f else None for f in found]
     key = tuple((str(r.path), r.path.stat().st_mtime_ns, r.path.stat().st_size)
                 if r is not None else None for r in refs)
     tables = _CACHE.get(key)
