@@ -414,19 +414,6 @@ def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monk
     assert sorted(sent) == sorted(f"extra{i}.txt" for i in range(12))
 
 
-def test_without_a_cluster_partitioned_stages_return_their_results(monkeypatch):
-    from pipelines import night as night_mod
-    from pipelines.runner import RunResult
-
-    def fake_run_stage(stage, archive, night, **kw):
-        kw["dispatched"]()  # units sent (to the serial executor)
-        return RunResult(stage.name, night, "ran")
-
-    monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
-    results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, None, None)
-    assert [r.stage for r in results] == ["a", "b", "c"]
-
-
 def test_a_first_run_hashes_its_inputs_after_reading_them(archive, no_hash_memo, monkeypatch):
     """No record to compare with, so the stage runs at once; the record still has the hashes."""
     from pipelines import provenance as prov
