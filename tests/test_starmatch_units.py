@@ -16,7 +16,7 @@ from geometry import (
     star_unit_vectors_itrs,
 )
 from pipelines.simulate.render import add_gaussian
-from stages.starmatch.asterism import match_asterisms
+from stages.starmatch.asterism import match_asterisms, match_similar_triangles
 from stages.starmatch.calibrate import split_runs
 from stages.starmatch.project import nominal_camera, predict_pixels, tangent_plane_pixels
 from stages.starmatch.refine import psf_fit, refine_paper, refine_stars
@@ -274,6 +274,39 @@ def test_asterisms_vote_for_the_placement_of_a_rotated_mirrored_pattern():
     best = match_asterisms(pts, sources, centre)[0]
     assert best.parity == -1
     assert np.max(np.hypot(*(best.apply(pts, centre) - truth.apply(pts, centre)).T)) < 3.0
+
+
+@pytest.mark.parametrize("parity", [1, -1])
+def test_similar_triangles_recover_roll_scale_and_parity_of_a_sparse_field(parity):
+    """Six stars, all there is in a sparse field, among 24 sources: turned 58 deg, 0.8 %
+    larger than predicted (lens data), shifted 70 px; the placement and its six pairs are
+    found."""
+    rng = np.random.default_rng(58)
+    centre = np.array([539.5, 959.5])
+    pts = rng.uniform([0, 0], [1080, 1920], (6, 2))
+    scale, a, shift = 1.008, np.radians(58.0), np.array([-67.0, -172.0])
+    q = (pts - centre) * np.array([parity, 1.0])
+    rot = np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+    seen = scale * q @ rot + centre + shift + rng.normal(0, 0.3, (6, 2))
+    sources = np.concatenate([seen, rng.uniform([0, 0], [1080, 1920], (18, 2))])
+    order = rng.permutation(len(sources))
+    sources = sources[order]
+    best = match_similar_triangles(pts, sources, centre)[0]
+    assert best.parity == parity
+    assert best.scale == pytest.approx(scale, abs=1e-3)
+    assert np.degrees(best.alpha_rad) == pytest.approx(58.0, abs=0.1)
+    assert sorted(map(tuple, best.pairs)) == sorted(
+        (i, int(np.flatnonzero(order == i)[0])) for i in range(6))
+
+
+def test_similar_triangles_refuse_a_scale_outside_the_tolerance():
+    rng = np.random.default_rng(3)
+    centre = np.array([500.0, 500.0])
+    pts = rng.uniform(0, 1000, (8, 2))
+    sources = 1.2 * (pts - centre) + centre  # 20 % larger: not the lens data's +/- 5 %
+    assert match_similar_triangles(pts, sources, centre, scale_tol=0.05) == []
+    assert match_similar_triangles(pts, sources, centre, scale_tol=0.25)[0].scale == \
+        pytest.approx(1.2)
 
 
 # --- projection and WCS ----------------------------------------------------------------------

@@ -12,7 +12,14 @@ A frame is calibrated in the first mode that gives a verified match:
   brightest sources are hashed into star patterns and looked up in an index of the night's
   blind stars (:mod:`.blind`), and the stars of the match give R; the rest of the run then
   refines on the blind stars around that pointing (the region's reference stars may not
-  cover it).
+  cover it);
+* ``sparse``: for a field too sparse for the blind solve's 4-star patterns (a few bright
+  stars of a shallow catalog: the embedded one in a 0.7 x 1.3 deg field) with a pointing
+  guess but an unknown roll (an alt-az mount) and a focal length from the lens data:
+  triangles of the blind stars around the guess against the brightest sources, roll, parity
+  and scale free (:func:`.asterism.match_similar_triangles`); the run then goes on as after
+  a blind solve. The searches above are skipped for a region with fewer than ``min_stars``
+  reference stars, whose frames may still be solved blind or sparse on the blind stars.
 
 Verification is what stands between a placement and an R: the stars are refined where the
 placement puts them, R is solved with outlier rejection, the stars re-predicted through R and
@@ -26,6 +33,7 @@ gap over ``max_gap_s``; each run starts cold, so runs can be calibrated in paral
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass, field
 
@@ -37,7 +45,7 @@ from geometry import Camera, RigidTransform, radec_to_unit, rotation_to_quaterni
 from geometry.camera import earth_rotation, star_tracking_rotation
 from geometry.sensor import SensorView
 
-from .asterism import extract_sources, match_asterisms
+from .asterism import extract_sources, match_asterisms, match_similar_triangles
 from .project import nominal_camera, predict_pixels, reference_directions
 from .refine import OK, image_noise, refine_stars
 from .rotation import MIRROR, reproject, solve_rotation
@@ -382,7 +390,9 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
     xc, yc = (W - 1) / 2.0, (H - 1) / 2.0
     centre = np.array([xc, yc])
     f0 = float(header.focal_px)
-    if len(stars) < s.min_stars:
+    # a region too sparse for the searches may still be solved on the blind stars
+    sparse = len(stars) < s.min_stars
+    if sparse and (blind is None or not s.blind):
         return failed_result(header, "no match",
                              f"{len(stars)} reference stars for the region (need "
                              f"{s.min_stars})")
@@ -411,7 +421,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         return None
 
     found = None
-    if prior is not None:
+    if prior is not None and not sparse:
         tw = _time.perf_counter()
         dt = float((t_mid - prior.t_mid).to_value("s"))
         Rp = star_tracking_rotation(prior.R, dt)
@@ -433,7 +443,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                 break
         timings["warm"] = _time.perf_counter() - tw
     npts = _nominal_pixels(nominal, u)
-    if found is None:
+    if found is None and not sparse:
         tc = _time.perf_counter()
         sel = _pick_search_stars(npts, stars.mag, centre, half_diag + s.cold_range_px * 1.5,
                                  s.max_search_stars)
@@ -448,7 +458,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
     sources = None  # the brightest sources, extracted once for both fallbacks
     if found is None and (s.asterism or (blind is not None and s.blind)):
         sources = extract_sources(image, bg, noise, max_sources=60)
-    if found is None and s.asterism:
+    if found is None and s.asterism and not sparse:
         ta = _time.perf_counter()
         sel = _pick_search_stars(npts, stars.mag, centre, half_diag, 20)
         hyps = match_asterisms(npts[sel], sources[:30], centre) if len(sel) >= 3 else []
@@ -473,6 +483,23 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
         elif v is not None and (best_fail is None or v.n_used > best_fail.n_used):
             best_fail = v
         timings["blind"] = _time.perf_counter() - tb
+    if found is None and blind is not None and s.asterism and header.has_pointing:
+        ta = _time.perf_counter()
+        v = _sparse_verify(image, pyr, chain[-1], header, blind, sources, noise, s,
+                           saturation, W, H, reach_px=half_diag + s.cold_range_px * 1.5)
+        if v is not None and v.ok:
+            found, mode, stars = (None, v), "sparse", blind.stars
+            ub, nominal_b = blind.sky.get(header, blind.stars, W, H)
+            npts = _nominal_pixels(nominal_b, ub)
+            sky = blind.sky
+        elif v is not None and 0 < v.n_pred < s.min_stars:
+            # the star patterns agree but the catalog has too few stars here: say so
+            best_fail = dataclasses.replace(v, reason=(
+                f"sparse: {v.reason}; the catalog has too few stars in this field (a deeper "
+                "one: ingest --catalog, or night.toml catalog_file)"))
+        elif v is not None and (best_fail is None or v.n_used > best_fail.n_used):
+            best_fail = v
+        timings["sparse"] = _time.perf_counter() - ta
     if found is None:
         reason = "no placement of the reference stars verified"
         if best_fail is not None and best_fail.reason:
@@ -547,6 +574,41 @@ def _blind_verify(image, pyr, k_score, header, blind: BlindSearch, sources: np.n
     xy[(u @ fit.R[2]) <= 0] = np.nan  # the blind stars may be all-sky: none from behind
     return _verify(image, pyr, k_score, u, xy, sol.mirrored, fit.focal_px, xc, yc, noise, s,
                    saturation)
+
+
+def _sparse_verify(image, pyr, k_score, header, blind: BlindSearch, sources: np.ndarray,
+                   noise, s: MatchSettings, saturation, W: int, H: int,
+                   reach_px: float) -> _Verified | None:
+    """The last fallback, for a sparse field (a few bright stars in a shallow catalog, too
+    few for the blind solve's quads) whose roll and focal length are uncertain: triangles of
+    the 20 brightest blind stars within ``reach_px`` of the guessed centre against the 30
+    brightest sources, roll, parity and scale free (:func:`.asterism.match_similar_triangles`),
+    R from each placement's pairs, then the usual verification on the blind stars. None
+    when no placement has four pairs."""
+    xc, yc = (W - 1) / 2.0, (H - 1) / 2.0
+    centre = np.array([xc, yc])
+    u, nominal = blind.sky.get(header, blind.stars, W, H)
+    pts = _nominal_pixels(nominal, u)
+    sel = _pick_search_stars(pts, blind.stars.mag, centre, reach_px, 20)
+    if len(sel) < 4 or len(sources) < 4:
+        return None
+    f0 = float(header.focal_px)
+    best = None
+    for h in match_similar_triangles(pts[sel], sources[:30], centre,
+                                     scale_tol=s.blind_focal_tol):
+        star, src = sel[h.pairs[:, 0]], h.pairs[:, 1]
+        fit = solve_rotation(u[star], sources[src], f0 * h.scale, xc, yc,
+                             mirrored=h.parity < 0, fit_focal=len(star) >= 4,
+                             reject_floor_px=max(s.reject_floor_px, 2.0))
+        xy = reproject(fit.R, u, fit.focal_px, xc, yc)
+        xy[(u @ fit.R[2]) <= 0] = np.nan
+        v = _verify(image, pyr, k_score, u, xy, h.parity < 0, fit.focal_px, xc, yc, noise, s,
+                    saturation)
+        if v.ok:
+            return v
+        if best is None or v.n_used > best.n_used:
+            best = v
+    return best
 
 
 def _row(header, v: _Verified, mode, npts, centre, W, H, t_mid, loc, sky: SkyCache) -> dict:
@@ -635,7 +697,7 @@ def calibrate_run(load_frames, stars: ReferenceStars | None, s: MatchSettings,
                 res = failed_result(header, "failed", f"{type(exc).__name__}: {exc}")
             if res.state is not None:
                 prior = res.state
-            if res.row.get("mode") == "blind":
+            if res.row.get("mode") in ("blind", "sparse"):
                 # the region's reference stars may not cover where the frame really points
                 H, W = image.shape
                 reach = np.degrees(0.75 * np.hypot(W, H) / res.row["focal_px"])
