@@ -226,6 +226,7 @@ def test_light_time_at_20000_km():
     assert rng.shape == (2, 4) and np.all(rng == 3.0)
 
 
+@pytest.mark.bench
 def test_propagate_itrs_15000_satellites_one_time_is_fast(testdata):
     base = read_tles(testdata / TLE_NAME)
     tles = (base * (15000 // len(base) + 1))[:15000]

@@ -120,9 +120,12 @@ def test_a_night_killed_with_sigkill_resumes_to_the_same_bytes(serial_run, small
         if proc.poll() is not None:
             break
         time.sleep(0.02)
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    assert proc.poll() is None, "the run ended before the calibrate stage wrote a part"
+    os.kill(proc.pid, signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL
+    # killed mid-stage: parts written, the stage's table not
+    assert list(parts.rglob("*.pkl"))
+    assert not killed.path("calibrations", night=night).exists()
     (report,) = run_nights(killed, [night])
     assert report.error is None
     assert _outputs(killed, night) == _outputs(archive, night)

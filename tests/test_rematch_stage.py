@@ -136,7 +136,7 @@ def test_a_wrong_calibration_is_retried_cold_and_the_pair_is_ranged(calibrated, 
     det = _final(arch, night, "detections")
     d = det[det.pair_id == BAD_PAIR]
     t = truth[truth.pair_id == BAD_PAIR].iloc[0]
-    assert len(d) == 1 and d.iloc[0].object_id is not None
+    assert len(d) == 1 and d.iloc[0].object_id == t.object_id
     assert abs(d.iloc[0].range_left_km - t.range_left_km) < 200.0  # binned pixels: 2x coarser
     pred = _final(arch, night, "predictions")
     assert pred[pred.pair_id == BAD_PAIR].in_right.all()

@@ -64,7 +64,7 @@ def _cases():
                 "(triangulate v6+) sigma is the calibration's 0.2 px almost alone, and this "
                 "night's errors carry a +21 km mean over 36 detections (2.7 standard errors) "
                 "not yet explained; a rigid 0.2 px shift of each image alone gives rms z 0.88 "
-                "(test_sigma_is_honest_under_calibration_error)"), strict=False)),
+                "(test_sigma_is_honest_under_calibration_error)"), strict=True)),
         ("short synthetic, noisy blobs x2", short, 5, None, {"noise_px": 1.0}),
         ("short synthetic, 10 false blobs a side", short, 6, None, {"n_false": 10}),
         ("mirrored right camera", mirrored.with_(passes=short.passes, margin_s=8.0), 8, None,
