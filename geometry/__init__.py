@@ -28,6 +28,7 @@ from geometry.epipolar import (  # noqa: E402
     line_intersection,
     point_line_distance,
 )
+from geometry.orbit_classes import orbit_class  # noqa: E402
 from geometry.orbits import (  # noqa: E402
     Propagation,
     Tle,
@@ -94,6 +95,7 @@ __all__ = [
     "light_time_s",
     "line_intersection",
     "mid_exposure",
+    "orbit_class",
     "parse_tles",
     "point_line_distance",
     "position_covariance_km2",

@@ -26,6 +26,7 @@ from geometry import (
     Station,
     apparent_direction_itrs,
     itrs_to_radec_deg,
+    orbit_class,
     propagate_itrs,
     radec_to_unit,
     read_tles,
@@ -267,13 +268,9 @@ class _Night:
 
 
 def _class_of(tle: Tle) -> str:
-    n = float(tle.line2[52:63])
-    e = float("0." + tle.line2[26:33].strip())
-    if e > 0.5:
-        return "HEO-MOLNIYA"
-    if 0.9 < n < 1.1:
-        return "GEO"
-    return "MEO"
+    """The truth's class of an object no pass names: geometry's, in the simulator's words."""
+    cls = orbit_class(tle)
+    return "HEO-MOLNIYA" if cls == "HEO" else cls
 
 
 def _flicker(night: _Night, satnum: int, seq: int) -> float:

@@ -12,6 +12,7 @@ from geometry import (
     Camera,
     Station,
     apparent_direction_itrs,
+    orbit_class,
     parse_tles,
     propagate_teme,
     teme_to_itrs_matrices,
@@ -29,19 +30,6 @@ class PredictConfig:
     margin_px: float = param(150.0, "predictions are kept for objects within this distance "
                                     "outside either frame [px]")
     block_pairs: int = param(24, "pairs per propagation block (the prefilter's time step)")
-
-
-def orbit_class(tle: Tle) -> str:
-    """MEO, HEO, GEO or LEO from the mean motion (rev/day) and the eccentricity."""
-    n = float(tle.line2[52:63])
-    e = float("0." + tle.line2[26:33].strip())
-    if e > 0.25:
-        return "HEO"
-    if 0.9 < n < 1.1:
-        return "GEO"
-    if n > 6.0:
-        return "LEO"
-    return "MEO"
 
 
 @dataclass
