@@ -19,9 +19,10 @@ from schemas.errors import ContractError
 from stages.base import STAGES
 
 from . import provenance as prov
+from .currency import external_changes, read_stage_record
 from .executors import scratch_folder
 from .locks import night_lock
-from .runner import external_changes, read_stage_record, run_stage
+from .runner import run_stage
 
 __all__ = ["OutputVerdict", "StageAudit", "audit_night", "describe_difference"]
 

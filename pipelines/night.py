@@ -26,19 +26,12 @@ from schemas import Archive, ContractError, get_artifact, read_table
 from stages.base import Stage
 
 from . import provenance as prov
+from .currency import HashPrefetch, read_stage_record
+from .graph import producers as artifact_producers
+from .graph import stage_dependencies, stage_order
 from .locks import NightLocked, night_lock
-from .runner import (
-    NOT_RUN,
-    CannotRun,
-    RunResult,
-    _producers,
-    forget_outputs,
-    output_dirs,
-    read_stage_record,
-    run_stage,
-    stage_dependencies,
-    stage_order,
-)
+from .runner import NOT_RUN, CannotRun, RunResult, forget_outputs, run_stage
+from .stage_io import output_dirs
 
 __all__ = ["NightReport", "run_nights", "night_summary", "Progress", "check_night_records"]
 
@@ -180,8 +173,9 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     with the same reason and ``blocked_by``; a stage that reads them optionally runs, its
     result listing them in ``without``.
     """
-    producers = _producers()
+    producers = artifact_producers()
     names = {cls.name for cls in stages}
+    hashes = HashPrefetch()  # the stages side by side share the inputs' hashing
     done: dict[str, RunResult] = {}
 
     def not_run(name: str | None) -> RunResult | None:
@@ -208,7 +202,7 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
         try:
             result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
                                executor=executor, progress=progress,
-                               upstream_checked=upstream <= names, **hooks)
+                               upstream_checked=upstream <= names, hashes=hashes, **hooks)
         except CannotRun as exc:
             log.info("%s %s: not run: %s", night, cls.name, exc)
             return RunResult(cls.name, night, NOT_RUN, reason=str(exc))

@@ -273,9 +273,15 @@ def test_an_unreadable_hash_state_is_only_a_lost_cache(archive, no_hash_memo):
     assert "tle.txt" in no_hash_memo
 
 
-def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo, monkeypatch):
+def _extra_files(archive):
+    """The refs of a stage's inputs, as run_stage gives them: the night's extra*.txt files."""
+    return {"x": [type("R", (), {"path": p})()
+                  for p in sorted(archive.night_dir(NIGHT).glob("extra*.txt"))]}
+
+
+def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo):
     from pipelines import provenance as prov
-    from pipelines import runner
+    from pipelines.currency import HashPrefetch
 
     for i in range(12):  # enough files to be worth shipping
         archive.path("tle", night=NIGHT).with_name(f"extra{i}.txt").write_text(str(i))
@@ -289,10 +295,7 @@ def test_inputs_are_hashed_on_the_workers_of_a_cluster(archive, no_hash_memo, mo
                 on_workers.extend(Path(p).name for p in args[0])
                 yield fn(*args)
 
-    monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
-        type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
-    runner._await_hashes(runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers()),
-                            archive)
+    HashPrefetch().start(ToyStage(), archive, NIGHT, TwoWorkers(), _extra_files(archive)).wait()
     assert sorted(on_workers) == sorted(f"extra{i}.txt" for i in range(12))
     no_hash_memo.clear()
     for p in archive.night_dir(NIGHT).glob("extra*.txt"):
@@ -386,8 +389,8 @@ def test_a_failing_stage_stops_the_stages_that_depend_on_it(monkeypatch):
     assert "c" not in seen
 
 
-def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monkeypatch):
-    from pipelines import runner
+def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo):
+    from pipelines.currency import HashPrefetch
 
     for i in range(12):
         archive.path("tle", night=NIGHT).with_name(f"extra{i}.txt").write_text(str(i))
@@ -402,15 +405,14 @@ def test_stages_side_by_side_hash_shared_inputs_once(archive, no_hash_memo, monk
                 sent.extend(Path(p).name for p in args[0])
             return (gate.wait(10) and fn(*args) for args in calls)  # still under way
 
-    monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
-        type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
     gate = threading.Event()
-    first = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
-    second = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    hashes = HashPrefetch()  # one night's run
+    first = hashes.start(ToyStage(), archive, NIGHT, TwoWorkers(), _extra_files(archive))
+    second = hashes.start(ToyStage(), archive, NIGHT, TwoWorkers(), _extra_files(archive))
     assert second is not None and not second.todo and second.waits  # waits for the first
     gate.set()
-    runner._await_hashes(first, archive)
-    runner._await_hashes(second, archive)
+    first.wait()
+    second.wait()
     assert sorted(sent) == sorted(f"extra{i}.txt" for i in range(12))
 
 
@@ -487,9 +489,9 @@ def test_outputs_are_made_durable_before_the_record_vouches_for_them(archive, mo
 
 
 def test_a_stage_waiting_for_shared_hashes_is_not_held_by_the_stage_that_sent_them(
-        archive, no_hash_memo, monkeypatch):
+        archive, no_hash_memo):
     """The sender may fail or be slow; its hashes are released as they arrive."""
-    from pipelines import runner
+    from pipelines.currency import HashPrefetch
 
     for i in range(12):
         archive.path("tle", night=NIGHT).with_name(f"extra{i}.txt").write_text(str(i))
@@ -501,16 +503,14 @@ def test_a_stage_waiting_for_shared_hashes_is_not_held_by_the_stage_that_sent_th
             calls = list(calls)
             return (gate.wait(10) and fn(*args) for args in calls)
 
-    monkeypatch.setattr(runner, "input_refs", lambda s, a, n: {"x": [
-        type("R", (), {"path": p})() for p in sorted(a.night_dir(n).glob("extra*.txt"))]})
     gate = threading.Event()
-    sender = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
-    waiter = runner._prefetch_hashes(ToyStage(), archive, NIGHT, TwoWorkers())
+    hashes = HashPrefetch()
+    sender = hashes.start(ToyStage(), archive, NIGHT, TwoWorkers(), _extra_files(archive))
+    waiter = hashes.start(ToyStage(), archive, NIGHT, TwoWorkers(), _extra_files(archive))
     assert sender.todo and waiter.waits
     gate.set()  # the workers finish
-    # the sender never calls _await_hashes (it failed): the waiter still goes on
+    # the sender never waits for its hashes (it failed): the waiter still goes on
     done = threading.Event()
-    threading.Thread(target=lambda: (runner._await_hashes(waiter, archive), done.set()),
-                     daemon=True).start()
+    threading.Thread(target=lambda: (waiter.wait(), done.set()), daemon=True).start()
     assert done.wait(10)
-    assert not runner._INFLIGHT
+    assert hashes.in_flight() == []

@@ -116,15 +116,15 @@ def test_temporary_files_of_a_killed_write_are_swept(many_lines):
 
 
 def test_units_go_to_a_cluster_in_shrinking_batches_that_end_with_single_units():
-    from pipelines.runner import _batches
+    from pipelines.units import batches
 
     units = [f"u{i:03d}" for i in range(100)]
-    batches = _batches(units, workers=2)
-    assert [u for b in batches for u in b] == units
-    sizes = [len(b) for b in batches]
+    tasks = batches(units, workers=2)
+    assert [u for b in tasks for u in b] == units
+    sizes = [len(b) for b in tasks]
     assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
-    assert len(batches) < len(units) / 3
-    assert _batches(units[:3], workers=1) == [("u000",), ("u001",), ("u002",)]
+    assert len(tasks) < len(units) / 3
+    assert batches(units[:3], workers=1) == [("u000",), ("u001",), ("u002",)]
 
 
 def test_dearer_units_are_sent_first_and_merged_in_unit_order(many_lines, monkeypatch):
@@ -140,10 +140,10 @@ def test_dearer_units_are_sent_first_and_merged_in_unit_order(many_lines, monkey
 
 
 def test_a_unit_saves_its_part_where_it_runs(many_lines, tmp_path):
-    from pipelines.runner import _run_batch
+    from pipelines.units import run_batch
 
     parts = tmp_path / "parts"
-    out = _run_batch(PartitionedToyStage(), str(many_lines.root), NIGHT, ("line-003",),
+    out = run_batch(PartitionedToyStage(), str(many_lines.root), NIGHT, ("line-003",),
                      str(parts))
     (unit, result, seconds, saved), = out
     assert unit == "line-003" and saved and seconds >= 0
@@ -153,10 +153,10 @@ def test_a_unit_saves_its_part_where_it_runs(many_lines, tmp_path):
 
 
 def test_a_unit_that_cannot_save_its_part_leaves_it_to_the_driver(many_lines, tmp_path):
-    from pipelines.runner import _run_batch
+    from pipelines.units import run_batch
 
     blocked = tmp_path / "file"
     blocked.write_text("not a folder")
-    (_, _, _, saved), = _run_batch(PartitionedToyStage(), str(many_lines.root), NIGHT,
+    (_, _, _, saved), = run_batch(PartitionedToyStage(), str(many_lines.root), NIGHT,
                                    ("line-001",), str(blocked / "parts"))
     assert not saved

@@ -51,11 +51,11 @@ def test_calibration_can_start_from_the_frame_headers(night_with_refined_focal, 
 
 
 def test_long_runs_are_cut_so_they_spread_over_workers(small_night):
-    from pipelines.runner import _ReadOnlyIO
+    from pipelines.stage_io import ReadOnlyIO
 
     archive, night = small_night
     stage = CalibrateStage(CalibrateConfig(max_run_frames=4))
-    units = stage.units(_ReadOnlyIO(stage, archive, night))
+    units = stage.units(ReadOnlyIO(stage, archive, night))
     assert len(units) == 6  # 10 frames per station -> runs of 4, 3 and 3
-    sizes = sorted(len(stage._plan(_ReadOnlyIO(stage, archive, night))[0][u][1]) for u in units)
+    sizes = sorted(len(stage._plan(ReadOnlyIO(stage, archive, night))[0][u][1]) for u in units)
     assert sizes == [3, 3, 3, 3, 4, 4]
