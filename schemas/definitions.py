@@ -172,7 +172,7 @@ __all__ += ["CATALOG_ANSWER", "CATALOG_REGIONS"]
 # One row per frame in `calibrations` (every frame of the night, whatever its status) and one row
 # per frame and reference star predicted in the image in `star_matches`. The TAN WCS of a
 # calibrated frame is stored as columns (CTYPE RA---TAN / DEC--TAN, RADESYS ICRS, CUNIT deg):
-# CRPIX is 1-based (FITS), CRVAL and CD in degrees; `stages.starmatch.wcs.wcs_from_row` turns a
+# CRPIX is 1-based (FITS), CRVAL and CD in degrees; `algorithms.astrometry.wcs.wcs_from_row` turns a
 # row into an astropy WCS or a FITS header. A mirror-reversed camera has det R = -1: its
 # quaternion is that of the proper rotation diag(-1, 1, 1) @ R.
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import dataclasses
 
 from geometry.sensor import SensorView, sensor_levels, sensor_view
-from schemas import ContractError
+from schemas import ContractError, FrameError
 
-__all__ = ["read_view", "with_region", "camera_of"]
+__all__ = ["read_view", "read_frame", "with_region", "camera_of"]
 
 
 def camera_of(io, station: str):
@@ -42,3 +42,16 @@ def read_view(io, ref) -> tuple[SensorView, object]:
     black, saturation, mosaic = sensor_levels(header, camera_of(io, header.station))
     view = sensor_view(image, black_adu=black, saturation_adu=saturation, mosaic=mosaic)
     return view, with_region(io, header)
+
+
+def read_frame(io, station: str, frame: str, connection: str = "frames"):
+    """(sensor view, None) or (None, why) for a raw frame read through a stage's ``io``: the
+    frame minus its black level, a mosaic as luminance (:func:`read_view`)."""
+    refs = io.refs(connection, station=station, frame=frame)
+    if not refs:
+        return None, f"raw frame {station}/{frame} not in the archive"
+    try:
+        view, _ = read_view(io, refs[0])
+    except FrameError as exc:
+        return None, str(exc)
+    return view, None

@@ -15,6 +15,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from algorithms.params import param
 from schemas import DataRef, NightManifest, get_artifact, validate_id
 from schemas.errors import ContractError
 
@@ -70,11 +71,6 @@ class Connection:
     optional: bool = False
     missing: str = ""
     needs_producer: bool = False
-
-
-def param(default: Any, doc: str, **kw: Any) -> Any:
-    """A config field with its documentation (shown by ``skyrange stages``)."""
-    return dataclasses.field(default=default, metadata={"doc": doc, **kw})
 
 
 @dataclass(frozen=True)

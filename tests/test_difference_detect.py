@@ -8,9 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geometry import RigidTransform, SimilarityTransform
-from pipelines.simulate.render import FrameScene, render_frame
-from stages.difference import (
+from algorithms.diffim import (
     DetectParams,
     candidate_pixels,
     detect_side,
@@ -21,7 +19,9 @@ from stages.difference import (
     measure_objects,
     stereo_background,
 )
-from stages.difference.detect import AffineRegion, levels_for, sky_and_noise
+from algorithms.diffim.detect import AffineRegion, levels_for, sky_and_noise
+from geometry import RigidTransform, SimilarityTransform
+from pipelines.simulate.render import FrameScene, render_frame
 
 W, H = 640, 480
 
@@ -50,7 +50,7 @@ def _frame(rng, stars_xy, flux, streaks=(), brightness=35.0, spike=0.3, seed=0, 
 @pytest.fixture
 def field():
     """Star positions (left frame) over a margin, fluxes mag 11.5-14.5 (DNU): none saturated
-    (a streak through a saturated core is lost, see stages.difference.saturation)."""
+    (a streak through a saturated core is lost, see algorithms.diffim.saturation)."""
     rng = np.random.default_rng(3)
     n = 220
     xy = np.column_stack([rng.uniform(-150, W + 150, n), rng.uniform(-150, H + 150, n)])
@@ -394,7 +394,7 @@ def _bar(x0, x1, y0, y1):
 def test_the_near_half_of_a_streak_across_a_saturated_star_is_joined_to_its_far_half():
     """Across the star: a radial piece (C) whose line a kept component on the far side (D)
     continues is rescued and linked to it; a spike (E) of the same star is not."""
-    from stages.difference.saturation import SaturatedStars
+    from algorithms.diffim.saturation import SaturatedStars
 
     core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
     sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
@@ -415,7 +415,7 @@ def test_the_near_half_of_a_streak_across_a_saturated_star_is_joined_to_its_far_
 def test_a_spike_with_a_noise_hit_beside_it_stays_an_artifact():
     """Beside the star: a spike (radial) and a remnant of a few pixels near it whose union
     still points at the core, or a remnant of 1-2 px (noise): nothing is rescued."""
-    from stages.difference.saturation import SaturatedStars
+    from algorithms.diffim.saturation import SaturatedStars
 
     core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
     sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
@@ -460,7 +460,7 @@ def test_a_streak_that_crosses_a_saturated_stars_spike_is_detected_without_it(fi
 def _spike_and_streak(sat_values):
     """A star at (50, 50) (core radius 3), a 3 px spike from it along +x to x = 110 and a
     streak crossing the spike at x = 90: one component."""
-    from stages.difference.saturation import SaturatedStars
+    from algorithms.diffim.saturation import SaturatedStars
 
     core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
     sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),
@@ -493,7 +493,7 @@ def test_a_ray_that_does_not_fade_is_no_spike():
 def test_a_streak_passing_a_star_alone_keeps_every_pixel():
     """A streak through a star's zone, 9 px from the core, with nothing joined to it: the
     pixels nearest the star lie on a ray, but they are not a spike of their own."""
-    from stages.difference.saturation import SaturatedStars
+    from algorithms.diffim.saturation import SaturatedStars
 
     core = np.array([[x, y] for x in range(48, 53) for y in range(48, 53)], float)
     sat = SaturatedStars(core, np.zeros(len(core), np.int64), np.array([[50.0, 50.0]]),

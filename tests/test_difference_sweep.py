@@ -14,12 +14,13 @@ import pandas as pd
 import pytest
 from _truth_calibration import common_field, score_candidates, write_truth_calibration
 
+from algorithms.diffim import difference_pair
 from pipelines.runner import ArchiveIO, run_stage
 from pipelines.simulate import get_scenario, simulate_night
 from pipelines.simulate.scenario import PAPER_PASSES
 from schemas import Archive, read_table
 from stages import STAGES
-from stages.difference import DifferenceConfig, DifferenceStage, difference_pair
+from stages.difference import DifferenceConfig, DifferenceStage
 from stages.pair import PairStage
 
 BRIGHTNESS = [15, 20, 25, 30, 40, 50, 65]

@@ -111,7 +111,7 @@ def test_the_solution_agrees_with_astrometry_nets_within_its_stated_accuracy(tmp
     ~4 px at the corners (README of the frames); at the centre it is good to a pixel."""
     from astropy.wcs import WCS
 
-    from stages.starmatch.wcs import wcs_from_row
+    from algorithms.astrometry.wcs import wcs_from_row
 
     archive, cal = _calibrate(tmp_path)
     with fits.open(REAL / "pocs" / "solved.fits.fz") as hdul:

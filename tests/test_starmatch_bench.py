@@ -12,18 +12,18 @@ import numpy as np
 import pytest
 from starmatch_helpers import reference_stars, write_reference_stars
 
-from pipelines.simulate import get_scenario, simulate_night
-from schemas import Archive, read_raw_frame
-from stages.starmatch.calibrate import (
+from algorithms.astrometry.calibrate import (
     FrameState,
     MatchSettings,
     ReferenceStars,
     SkyCache,
     calibrate_frame,
 )
-from stages.starmatch.project import reference_directions
-from stages.starmatch.rotation import solve_rotation
-from stages.starmatch.search import correlate_fft, correlate_sparse
+from algorithms.astrometry.project import reference_directions
+from algorithms.astrometry.rotation import solve_rotation
+from algorithms.astrometry.search import correlate_fft, correlate_sparse
+from pipelines.simulate import get_scenario, simulate_night
+from schemas import Archive, read_raw_frame
 
 pytestmark = pytest.mark.bench
 

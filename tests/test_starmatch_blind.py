@@ -21,10 +21,9 @@ import pytest
 from astropy.io import fits
 from astropy.wcs import WCS
 
-from geometry import radec_to_unit, rotation_angle_between
-from stages.starmatch import blind
-from stages.starmatch.asterism import extract_sources
-from stages.starmatch.blind import (
+from algorithms.astrometry import blind
+from algorithms.astrometry.asterism import extract_sources
+from algorithms.astrometry.blind import (
     BlindSolution,
     PatternIndex,
     build_index,
@@ -33,7 +32,8 @@ from stages.starmatch.blind import (
     solution_wcs,
     solve_blind,
 )
-from stages.starmatch.refine import image_noise
+from algorithms.astrometry.refine import image_noise
+from geometry import radec_to_unit, rotation_angle_between
 
 W, H, F = 2352, 1568, 79_800.0  # the paper's sensor and focal length (px)
 FOV = (np.degrees(W / F), np.degrees(H / F))

@@ -15,6 +15,13 @@ import pandas as pd
 import pytest
 from starmatch_helpers import R_COLS, compare_with_truth, reference_stars, write_reference_stars
 
+from algorithms.astrometry.calibrate import (
+    FrameState,
+    MatchSettings,
+    ReferenceStars,
+    calibrate_frame,
+)
+from algorithms.astrometry.wcs import wcs_from_row
 from geometry import star_unit_vectors_itrs
 from pipelines.runner import run_stage
 from pipelines.simulate import get_scenario, simulate_night
@@ -22,8 +29,6 @@ from pipelines.simulate.starfield import star_field
 from schemas import Archive, read_raw_frame, read_table, sha256_file
 from stages import STAGES
 from stages.starmatch import CalibrateStage
-from stages.starmatch.calibrate import FrameState, MatchSettings, ReferenceStars, calibrate_frame
-from stages.starmatch.wcs import wcs_from_row
 
 
 def _scenario(**kw):

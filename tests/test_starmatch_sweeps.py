@@ -16,15 +16,15 @@ import pandas as pd
 import pytest
 from starmatch_helpers import R_COLS, compare_with_truth, reference_stars, stars_in_view
 
-from geometry import Camera, star_unit_vectors_itrs
-from pipelines.simulate import get_scenario, simulate_night
-from schemas import Archive, read_raw_frame, read_table
-from stages.starmatch.calibrate import (
+from algorithms.astrometry.calibrate import (
     CALIBRATION_COLUMNS,
     ReferenceStars,
     calibrate_frame,
 )
-from stages.starmatch.wcs import wcs_from_row
+from algorithms.astrometry.wcs import wcs_from_row
+from geometry import Camera, star_unit_vectors_itrs
+from pipelines.simulate import get_scenario, simulate_night
+from schemas import Archive, read_raw_frame, read_table
 
 pytestmark = pytest.mark.slow
 

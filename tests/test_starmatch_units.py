@@ -8,6 +8,27 @@ from astropy import units
 from astropy.time import Time
 from astropy.wcs import WCS
 
+from algorithms.astrometry.asterism import match_asterisms
+from algorithms.astrometry.calibrate import split_runs
+from algorithms.astrometry.project import nominal_camera, predict_pixels, tangent_plane_pixels
+from algorithms.astrometry.refine import psf_fit, refine_paper, refine_stars
+from algorithms.astrometry.rotation import (
+    gauss_newton_eq14,
+    nearest_rotation,
+    pixel_rays,
+    reproject,
+    solve_rotation,
+    wahba,
+)
+from algorithms.astrometry.search import (
+    Hypothesis,
+    Pyramid,
+    SearchSpace,
+    correlate_fft,
+    correlate_sparse,
+    search,
+)
+from algorithms.astrometry.wcs import fit_tan_wcs, wcs_from_row
 from geometry import (
     Camera,
     itrs_to_radec_deg,
@@ -16,27 +37,6 @@ from geometry import (
     star_unit_vectors_itrs,
 )
 from pipelines.simulate.render import add_gaussian
-from stages.starmatch.asterism import match_asterisms
-from stages.starmatch.calibrate import split_runs
-from stages.starmatch.project import nominal_camera, predict_pixels, tangent_plane_pixels
-from stages.starmatch.refine import psf_fit, refine_paper, refine_stars
-from stages.starmatch.rotation import (
-    gauss_newton_eq14,
-    nearest_rotation,
-    pixel_rays,
-    reproject,
-    solve_rotation,
-    wahba,
-)
-from stages.starmatch.search import (
-    Hypothesis,
-    Pyramid,
-    SearchSpace,
-    correlate_fft,
-    correlate_sparse,
-    search,
-)
-from stages.starmatch.wcs import fit_tan_wcs, wcs_from_row
 
 ARCSEC = np.radians(1 / 3600)
 
@@ -314,7 +314,7 @@ def test_wcs_has_one_based_crpix_and_maps_rays_to_their_pixels(paper_feleacu):
 def test_a_runs_cached_icrs_transform_gives_the_rigorous_wcs(frame_header):
     import dataclasses
 
-    from stages.starmatch.calibrate import ReferenceStars, SkyCache
+    from algorithms.astrometry.calibrate import ReferenceStars, SkyCache
 
     rng = np.random.default_rng(13)
     n = 60  # reference stars over the region, as the catalog stage gives them

@@ -17,6 +17,8 @@ import pandas as pd
 import pytest
 from astropy.io import fits
 
+from algorithms.stereo import Blobs, TriangulateConfig, match_pair
+from algorithms.stereo.match import timing_sigma_px
 from geometry.triangulate import range_per_disparity_km
 from pipelines.cli import main
 from pipelines.night import run_nights
@@ -24,8 +26,7 @@ from pipelines.runner import run_stage
 from schemas import Archive, read_table
 from stages.report import ReportStage
 from stages.report.timing import archive_timing_warnings
-from stages.triangulate import Blobs, TriangulateConfig, TriangulateStage, match_pair
-from stages.triangulate.match import timing_sigma_px
+from stages.triangulate import TriangulateStage
 
 EXPTIME_S = 5.0
 

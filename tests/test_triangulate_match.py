@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
+from algorithms.stereo import Blobs, MatchParams, identify, match_pair
 from geometry import Camera, rotation_look_at
-from stages.triangulate import Blobs, MatchParams, identify, match_pair
 
 
 def _blobs(segments, edge=None):
@@ -348,7 +348,7 @@ def test_blob_uncertainty_matches_thresholded_noisy_streaks():
     """The model against an independent computation: Gaussian streaks (FWHM 3.4 px, 30 DNU
     over a noise of 2.5 DNU) thresholded at 10 DNU, their pixel sets' perpendicular mean and
     principal axis (numpy covariance) scattered over 300 noise draws."""
-    from stages.triangulate import blob_uncertainty
+    from algorithms.stereo import blob_uncertainty
 
     rng = np.random.default_rng(11)
     s = 3.4 / 2.355

@@ -20,10 +20,10 @@ from unittest import mock
 import numpy as np
 import pandas as pd
 
+from algorithms.stereo import blob_uncertainty
 from geometry import Camera, Station, rotation_to_quaternion
 from pipelines.simulate import simulate_night
 from schemas import Archive, make_pair_id, read_table, write_table
-from stages.triangulate import blob_uncertainty
 
 TLE_REAL = "tle_2012-10-22_gnss_molniya.txt"
 DETECT_DNU = 8.0  # streaks fainter than this are not detected by the stand-in differencing
@@ -125,7 +125,7 @@ def _blob(pair_id, side, frame, bid, q0, q1, rng, edge, noise_px, brightness):
     width = 2.6
     n_px = int(max(10, (length + 2) * 3))
     # across the axis and in direction, the blob errs as much as its pixel count and width
-    # say it does (stages.triangulate.blob_uncertainty; pinned on its own against thresholded
+    # say it does (algorithms.stereo.blob_uncertainty; pinned on its own against thresholded
     # noisy streaks and on the real chain)
     # (``noise_px`` scales the errors along the streak: lost or extra end pixels)
     sig_perp, sig_ang = blob_uncertainty(n_px, width, length)

@@ -6,7 +6,7 @@ the pixels passing the difference rule (eq. 21, Fig. 11), and those left after t
 filter with the object's elongation axis drawn (Fig. 12). Panels are contrast-stretched to
 the foreground's sky level and scaled up for viewing.
 
-:func:`pair_cutouts` works on the results of :func:`stages.difference.difference_pair` with
+:func:`pair_cutouts` works on the results of :func:`algorithms.diffim.difference_pair` with
 ``keep_images=True``; :func:`write_pair_cutouts` reads a pair through a stage I/O, differences
 it with a config and writes the PNGs into a folder (not an artifact of the stage: the report
 calls it on the pairs it shows).
@@ -97,7 +97,9 @@ def write_pair_cutouts(io, pair_id: str, out_dir, config=None, *, size: int = 96
     ``io`` is a :class:`stages.base.StageIO` for the difference stage (in ``pipelines``:
     ``ArchiveIO(DifferenceStage(config), archive, night)``).
     """
-    from .stage import DifferenceStage, difference_pair
+    from algorithms.diffim import difference_pair
+
+    from .stage import DifferenceStage
 
     stage = DifferenceStage(config)
     _, cands, results = difference_pair(stage.gather(io, pair_id), stage.config,

@@ -8,7 +8,7 @@ parameter space": differencing marks such a pair ``needs_rematch`` (status
 would have a cycle), so the retry is a stage of its own, after ``difference``:
 
 1. both frames of the pair are star-matched again cold (the calibrate package's
-   :func:`~stages.starmatch.calibrate_frame` without a prior: +/- ``cold_range_px``, every
+   :func:`~algorithms.astrometry.calibrate_frame` without a prior: +/- ``cold_range_px``, every
    angle, both parities, the asterism fallback), with the calibrate stage's parameters
    (``calibrate_*`` here);
 2. the pair is differenced once more on the new calibrations and star matches, with the
@@ -33,11 +33,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from schemas import FrameError, get_artifact
-from stages._frames import camera_of, read_view
-from stages.base import Connection, Stage, register_stage
-from stages.difference import DifferenceConfig, difference_pair, pair_inputs, read_frame
-from stages.starmatch import (
+from algorithms.astrometry import (
     CalibrateConfig,
     ReferenceStars,
     calibrate_frame,
@@ -45,6 +41,11 @@ from stages.starmatch import (
     result_tables,
     with_starting_focal,
 )
+from algorithms.diffim import DifferenceConfig, difference_pair
+from schemas import FrameError, get_artifact
+from stages._frames import camera_of, read_frame, read_view
+from stages._pair_inputs import pair_inputs
+from stages.base import Connection, Stage, register_stage
 
 __all__ = ["RematchConfig", "RematchStage", "RETRY_RUN_ID"]
 

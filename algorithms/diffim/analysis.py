@@ -73,7 +73,7 @@ def running_background(history: list[tuple[np.ndarray, np.ndarray, float]],
     decaying weight makes it the recursive ``B <- (1 - a) B + a I``), or ``"median"``
     (ignores a satellite that crossed only some of them). Then smoothed as in eq. 15; pixels
     no earlier frame covers (or within the smoothing kernel of them) have no background
-    (:func:`~stages.difference.detect.no_data_value` there).
+    (:func:`~algorithms.diffim.detect.no_data_value` there).
     """
     if combine not in ("mean", "median"):
         raise ValueError(f"history combine {combine!r}: use mean or median")

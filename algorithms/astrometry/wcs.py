@@ -39,7 +39,7 @@ def fit_tan_wcs(camera: Camera, t_mid, location, grid: int = 7,
 
     ``to_icrs``, if given, maps apparent ITRS directions (N, 3) at ``t_mid`` to ICRS (ra,
     dec) deg in place of astropy (or returns None to leave it to astropy): a run of frames
-    reuses one rigorous transform (:meth:`stages.starmatch.calibrate.SkyCache.icrs_deg`).
+    reuses one rigorous transform (:meth:`algorithms.astrometry.calibrate.SkyCache.icrs_deg`).
     """
     xs = np.linspace(0, camera.width - 1, grid)
     ys = np.linspace(0, camera.height - 1, grid)

@@ -1,0 +1,13 @@
+"""Stereo correspondence, triangulation and identification (paper Sec. 6).
+
+Modules: :mod:`.config` (the ``triangulate`` stage's parameters), :mod:`.match` (epipolar
+matching, triangulation, validation, sigma), :mod:`.identify` (detections against predicted
+catalog positions).
+"""
+
+from .config import TriangulateConfig
+from .identify import IdentifyParams, identify
+from .match import Blobs, MatchParams, MatchResult, blob_uncertainty, match_pair
+
+__all__ = ["Blobs", "IdentifyParams", "MatchParams", "MatchResult", "TriangulateConfig",
+           "blob_uncertainty", "identify", "match_pair"]
