@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from algorithms.diffim import (
-    DetectParams,
+    DifferenceConfig,
     candidate_pixels,
     detect_side,
     difference_rule,
@@ -81,7 +81,7 @@ def _pair(field, left_streaks=(), right_streaks=(), transform=T_LR, sky=None, **
 
 
 def _detect(fg, other, matrix, params=None, **kw):
-    params = params or DetectParams()
+    params = params or DifferenceConfig()
     bg, region = stereo_background(other, matrix, fg.shape, params)
     return detect_side(fg, bg, region, params, **kw)
 
@@ -112,7 +112,7 @@ def _random_scene(seed, dtype=np.uint8, bg_sky=5.0):
     (np.uint8, "noise", 30.0)])  # ... and much brighter (a cloud or the moon at one station)
 def test_candidate_pixels_equal_the_literal_rule(seed, dtype, mode, bg_sky):
     fg, bg = _random_scene(seed, dtype, bg_sky)
-    params = DetectParams(threshold_mode=mode)
+    params = DifferenceConfig(threshold_mode=mode)
     levels = levels_for(fg, bg, params)
     ref = difference_rule(fg, bg, levels, params)
     xs, ys, d = candidate_pixels(fg, bg, levels, params)
@@ -128,7 +128,7 @@ def test_candidate_pixels_equal_the_literal_rule(seed, dtype, mode, bg_sky):
 def test_eta_rule_exact_on_every_8bit_value():
     f, b = np.meshgrid(np.arange(256), np.arange(256), indexing="ij")
     fg, bg = f.astype(np.uint8), b.astype(np.uint8)
-    params = DetectParams(dilate_radius_px=0, static_threshold_dnu=300)  # no star mask
+    params = DifferenceConfig(dilate_radius_px=0, static_threshold_dnu=300)  # no star mask
     levels = levels_for(fg, bg, params)
     levels = type(levels)(0.0, 0.0, 300.0, 10.0, "paper")
     ref = difference_rule(fg, bg, levels, params)
@@ -147,7 +147,7 @@ def test_default_thresholds_on_the_papers_sky_are_near_the_papers_T():
     # the paper's frames: 8-bit, a 5 DNU sky (Poisson) and ~1 DNU read noise; T = 10 DNU
     fg = _frame(None, np.zeros((0, 2)), np.zeros(0), seed=1)
     bg = _frame(None, np.zeros((0, 2)), np.zeros(0), seed=2)
-    lv = levels_for(fg, bg, DetectParams())
+    lv = levels_for(fg, bg, DifferenceConfig())
     assert lv.mode == "noise"
     assert lv.fg_offset == pytest.approx(5.0, abs=0.5)
     assert lv.fg_offset + lv.mask_threshold == pytest.approx(10.0, abs=0.5)  # M_F: I_F > T
@@ -173,7 +173,7 @@ def test_a_brighter_sky_gives_the_same_candidates(field):
     assert np.allclose(moon.n_px, base.n_px, atol=2)
     # the paper's fixed T = 10 DNU: now 1 DNU over the sky, the smoothed background reaches
     # it wherever noise or a faint star lifts it, and the dilated star masks eat the streaks
-    fixed = DetectParams(threshold_mode="paper")
+    fixed = DifferenceConfig(threshold_mode="paper")
     cut = _detect(lit[0], lit[1], T_LR.matrix, fixed).objects
     assert cut.n_px.sum() < 0.8 * base.n_px.sum()
 
@@ -186,7 +186,7 @@ def test_a_streak_on_a_sky_brighter_than_the_papers_T_is_detected(field):
     assert len(t) == 1
     assert np.hypot(t.iloc[0].x_px - 220, t.iloc[0].y_px - 285) < 1.0
     # the fixed T = 10 DNU lies below this sky: the star masks cover the whole frame
-    assert _detect(left, right, T_LR.matrix, DetectParams(threshold_mode="paper")).objects.empty
+    assert _detect(left, right, T_LR.matrix, DifferenceConfig(threshold_mode="paper")).objects.empty
 
 
 # -- components, merging, shape ----------------------------------------------------------------
@@ -337,7 +337,7 @@ def test_saturated_star_spikes_and_bleed_trails_are_not_streaks(field):
     assert len(t) == 1, t
     assert _on_segment(t.iloc[0].x_px, t.iloc[0].y_px, CLEAR[5]) < 1.0
     assert t.iloc[0].length_px > 30 and not t.iloc[0].tentative
-    without = _detect(left, right, T_LR.matrix, DetectParams(saturation_dnu=1e9)).objects
+    without = _detect(left, right, T_LR.matrix, DifferenceConfig(saturation_dnu=1e9)).objects
     assert len(without) >= 3  # what the saturated-star handling removes
 
 
@@ -357,7 +357,7 @@ def test_a_streak_that_crosses_a_saturated_star_is_kept(field):
     assert (abs(t.y_px - 240) < 1.0).all() and t.length_px.sum() > 70
     assert t.bbox_x0.min() <= 272 and t.bbox_x1.max() >= 368  # both ends
     # every radial component taken for an artifact: all but a stub of the streak is lost
-    old = _detect(left, right, T_LR.matrix, DetectParams(saturation_flat_frac=0.0)).objects
+    old = _detect(left, right, T_LR.matrix, DifferenceConfig(saturation_flat_frac=0.0)).objects
     assert old.n_px.sum() < 0.2 * t.n_px.sum()
 
 
@@ -382,7 +382,7 @@ def test_a_streak_passing_beside_a_saturated_star_is_kept_tentatively(field):
     assert np.hypot(c.x_px - (p0[0] + 10 * u[0]), c.y_px - (p0[1] + 10 * u[1])) < 1.5
     assert abs(((c.angle_deg - 53.13) + 90) % 180 - 90) < 10
     # without the rescue the piece is taken for the star's artifact and the streak is lost
-    assert len(_detect(left, right, T_LR.matrix, DetectParams(saturation_rescue=False))
+    assert len(_detect(left, right, T_LR.matrix, DifferenceConfig(saturation_rescue=False))
                .objects) == 0
 
 
@@ -530,7 +530,7 @@ def test_a_saturated_satellite_is_no_star(field, brightness):
         assert c.length_px > 45 and c.peak_dnu > 200
     # a filter that takes every saturated group for a star loses the satellite (at most a
     # part of it beside the "star" survives, tentatively, for the stereo match to confirm)
-    old = DetectParams(saturation_counterpart_frac=0.0)
+    old = DifferenceConfig(saturation_counterpart_frac=0.0)
     assert _detect(left, right, T_LR.matrix, old).objects.tentative.all()
 
 
@@ -541,7 +541,7 @@ def test_16bit_and_float_frames_use_noise_relative_thresholds(field, dtype):
     # a 16-bit camera: another gain and a pedestal; the paper's T = 10 DNU would be meaningless
     conv = [(img.astype(np.float64) * 40.0 + 2000.0).astype(dtype) for img in (left, right)]
     t = _detect(conv[0], conv[1], T_LR.matrix,
-                DetectParams(saturation_dnu=255 * 40.0 + 2000.0)).objects
+                DifferenceConfig(saturation_dnu=255 * 40.0 + 2000.0)).objects
     assert len(t) == 1
     assert np.hypot(t.iloc[0].x_px - 220, t.iloc[0].y_px - 285) < 1.0
 

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from starmatch_helpers import reference_stars, write_reference_stars
 
+from algorithms.astrometry import CalibrateConfig
 from algorithms.astrometry.calibrate import (
     FrameState,
-    MatchSettings,
     ReferenceStars,
     SkyCache,
     calibrate_frame,
@@ -26,6 +26,7 @@ from pipelines.simulate import get_scenario, simulate_night
 from schemas import Archive, read_raw_frame
 
 pytestmark = pytest.mark.bench
+HELD_FOCAL = CalibrateConfig(fit_focal="no")
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
         assert res.row["status"] == "ok"
         if prior is not None:
             tw, resw = _best_of(lambda im=image, h=header, p=prior:
-                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache),
+                                calibrate_frame(im, h, stars, HELD_FOCAL, p, cache=cache),
                                 label="warm")
             assert resw.row["mode"] == "warm"
             warm.append(tw)
@@ -92,7 +93,7 @@ def test_bench_cold_warm_and_rotation_solve(paper_frames):
             slipped = FrameState(_jumped(prior.R, 48.0, -36.0, prior.focal_px), prior.focal_px,
                                  prior.t_mid)
             tj, resj = _best_of(lambda im=image, h=header, p=slipped:
-                                calibrate_frame(im, h, stars, MatchSettings(), p, cache=cache),
+                                calibrate_frame(im, h, stars, HELD_FOCAL, p, cache=cache),
                                 label="jump")
             assert resj.row["mode"] == "warm" and resj.row["status"] == "ok"
             jump.append(tj)

@@ -15,12 +15,8 @@ import pandas as pd
 import pytest
 from starmatch_helpers import R_COLS, compare_with_truth, reference_stars, write_reference_stars
 
-from algorithms.astrometry.calibrate import (
-    FrameState,
-    MatchSettings,
-    ReferenceStars,
-    calibrate_frame,
-)
+from algorithms.astrometry import CalibrateConfig
+from algorithms.astrometry.calibrate import FrameState, ReferenceStars, calibrate_frame
 from algorithms.astrometry.wcs import wcs_from_row
 from geometry import star_unit_vectors_itrs
 from pipelines.runner import run_stage
@@ -177,7 +173,7 @@ def test_warm_mode_widens_its_window_for_a_mount_jump(night):
     archive, n, cal, _ = night
     image, header = _frame(archive, n, "feleacu-00002")
     res = calibrate_frame(_shifted(image, 45, -30), header, _stars(archive, n),
-                          MatchSettings(), prior=_prior(cal, "feleacu-00001"))
+                          CalibrateConfig(fit_focal="no"), prior=_prior(cal, "feleacu-00001"))
     assert res.row["status"] == "ok" and res.row["mode"] == "warm"
     assert "cold" not in res.timings
 
@@ -192,7 +188,7 @@ def test_a_jump_beyond_the_warm_windows_falls_back_to_cold(night):
     image, header = _frame(archive, n, "feleacu-00002")
     dx, dy = _jump_within_cold_range(cal, "feleacu-00002", (150, 110))
     res = calibrate_frame(_shifted(image, dx, dy), header, _stars(archive, n),
-                          MatchSettings(), prior=_prior(cal, "feleacu-00001"))
+                          CalibrateConfig(fit_focal="no"), prior=_prior(cal, "feleacu-00001"))
     assert res.row["status"] == "ok" and res.row["mode"] == "cold"
 
 
@@ -250,7 +246,8 @@ def test_the_papers_eq14_solver_is_an_option_whose_r_does_not_verify(night):
     # nearest rotation to them misses the stars by tens of px, so the frame is not accepted
     archive, n, _, _ = night
     image, header = _frame(archive, n, "feleacu-00003")
-    res = calibrate_frame(image, header, _stars(archive, n), MatchSettings(solver="eq14"))
+    res = calibrate_frame(image, header, _stars(archive, n),
+                          CalibrateConfig(fit_focal="no", solver="eq14"))
     assert res.row["status"] == "no match" and np.isnan(res.row["r11"])
 
 
@@ -262,8 +259,9 @@ def test_psf_centroids_weighed_by_their_sigma_bring_r_closer_to_the_truth(night)
     rows = {"paper": [], "default": []}
     for frame_id in cal.frame_id:
         image, header = _frame(archive, n, frame_id)
-        for label, s in (("paper", MatchSettings(centroid="paper", weighted=False)),
-                         ("default", MatchSettings())):
+        for label, s in (("paper", CalibrateConfig(fit_focal="no", centroid="paper",
+                                                   weighted=False)),
+                         ("default", CalibrateConfig(fit_focal="no"))):
             res = calibrate_frame(image, header, stars, s)
             assert res.row["status"] == "ok"
             rows[label].append(res.row)

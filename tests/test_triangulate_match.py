@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from algorithms.stereo import Blobs, MatchParams, identify, match_pair
+from algorithms.stereo import Blobs, TriangulateConfig, identify, match_pair
 from geometry import Camera, rotation_look_at
 
 
@@ -164,7 +164,7 @@ def test_sigma_is_honest_under_pixel_noise(paper_stereo_rig):
     rig = paper_stereo_rig
     rng = np.random.default_rng(3)
     X0 = rig["target"]
-    p = MatchParams(sigma_axis_px=0.15, sigma_centroid_px=1.0)  # the noise below
+    p = TriangulateConfig(sigma_axis_px=0.15, sigma_centroid_px=1.0)  # the noise below
     z = []
     for _ in range(200):
         X = X0 + rng.normal(0, 30.0, 3)
@@ -333,7 +333,7 @@ def test_sigma_is_honest_for_fragments_under_pixel_noise(paper_stereo_rig):
             sides.append(dataclasses.replace(blob, sig_perp=np.array([sig_perp]),
                                              sig_angle=np.array([ang])))
         res = match_pair(sides[0], sides[1], rig["cam_l"], rig["o_l"], rig["cam_r"],
-                         rig["o_r"], MatchParams(sigma_centroid_px=0.3))
+                         rig["o_r"], TriangulateConfig(sigma_centroid_px=0.3))
         if len(res.detections):
             k = res.detections[0]
             z.append((res.range_left_km[k] - np.linalg.norm(X - rig["o_l"]))

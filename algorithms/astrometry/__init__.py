@@ -12,7 +12,6 @@ from .calibrate import (
     MATCH_COLUMNS,
     BlindSearch,
     FrameResult,
-    MatchSettings,
     ReferenceStars,
     calibrate_frame,
     calibrate_run,
@@ -23,5 +22,5 @@ from .calibrate import (
 from .config import CalibrateConfig, with_starting_focal
 
 __all__ = ["CALIBRATION_COLUMNS", "MATCH_COLUMNS", "BlindSearch", "CalibrateConfig",
-           "FrameResult", "MatchSettings", "ReferenceStars", "calibrate_frame", "calibrate_run",
+           "FrameResult", "ReferenceStars", "calibrate_frame", "calibrate_run",
            "failed_result", "result_tables", "split_runs", "with_starting_focal"]

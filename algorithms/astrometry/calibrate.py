@@ -38,13 +38,14 @@ from geometry.camera import earth_rotation, star_tracking_rotation
 from geometry.sensor import SensorView
 
 from .asterism import extract_sources, match_asterisms
+from .config import CalibrateConfig
 from .project import nominal_camera, predict_pixels, reference_directions
 from .refine import OK, image_noise, refine_stars
 from .rotation import MIRROR, reproject, solve_rotation
 from .search import Pyramid, SearchSpace, coarse_factor, search
 from .wcs import WCS_COLUMNS, fit_tan_wcs
 
-__all__ = ["ReferenceStars", "MatchSettings", "FrameState", "FrameResult", "SkyCache",
+__all__ = ["ReferenceStars", "FrameState", "FrameResult", "SkyCache",
            "calibrate_frame", "calibrate_run", "split_runs", "result_tables",
            "CALIBRATION_COLUMNS", "MATCH_COLUMNS"]
 
@@ -58,6 +59,9 @@ CALIBRATION_COLUMNS = [
 MATCH_COLUMNS = ["frame_id", "station", "star_id", "mag", "x_pred_px", "y_pred_px", "x_px",
                  "y_px", "x_fit_px", "y_fit_px", "resid_px", "peak_dnu", "background_dnu",
                  "flag", "used"]
+#: what :func:`calibrate_frame` uses when given no config: the stage's defaults, the focal
+#: length held (a config's fit_focal 'auto' is decided per camera: CalibrateConfig.for_camera)
+_FIXED_FOCAL = CalibrateConfig(fit_focal="no")
 
 
 @dataclass(frozen=True)
@@ -76,36 +80,6 @@ class ReferenceStars:
 
     def __len__(self) -> int:
         return len(self.star_id)
-
-
-@dataclass(frozen=True)
-class MatchSettings:
-    """The knobs of matching and calibration (the stage's Config mirrors them)."""
-
-    cold_range_px: float = 300.0
-    warm_ranges_px: tuple[float, ...] = (24.0, 80.0)
-    warm_angle_deg: float = 0.3
-    try_mirrored: bool = True
-    max_search_stars: int = 40
-    max_peaks: int = 6
-    refine_half_px: int = 3
-    refine_frac: float = 0.05
-    centroid: str = "psf"
-    weighted: bool = True
-    min_snr: float = 5.0
-    min_stars: int = 6
-    min_fraction: float = 0.5
-    max_rms_px: float = 1.0
-    min_score: float = 1.0
-    reject_floor_px: float = 0.6
-    crowded_px: float = 8.0
-    fit_focal: bool = False
-    solver: str = "wahba"
-    asterism: bool = True
-    correlation: str = "auto"
-    max_gap_s: float = 120.0
-    blind: bool = True
-    blind_focal_tol: float = 0.05
 
 
 @dataclass
@@ -207,7 +181,7 @@ def _mean_contrast(pyr: Pyramid, xy: np.ndarray, k: int) -> float:
 
 
 def _verify(image, pyr, k_score, u, xy_placed, mirrored, f, xc, yc, noise,
-            s: MatchSettings, saturation: float | None = None) -> _Verified:
+            s: CalibrateConfig, saturation: float | None = None) -> _Verified:
     """Refine at a placement, solve R, re-predict, refine again, solve; accept or not."""
     H, W = image.shape
     margin = s.refine_half_px + 1
@@ -235,7 +209,7 @@ def _verify(image, pyr, k_score, u, xy_placed, mirrored, f, xc, yc, noise,
                                     f"placement puts them", n_pred=n_pred,
                              n_matched=int(good.sum()))
         fit = solve_rotation(u[idx][good], meas.xy[good], f, xc, yc, mirrored=mirrored,
-                             fit_focal=s.fit_focal, reject_floor_px=s.reject_floor_px,
+                             fit_focal=s.fits_focal, reject_floor_px=s.reject_floor_px,
                              solver=s.solver,
                              sigma_px=meas.sigma[good] if weighted else None)
         R, f = fit.R, fit.focal_px
@@ -367,7 +341,7 @@ class _Header:
 
 
 def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
-                    s: MatchSettings = MatchSettings(), prior: FrameState | None = None,
+                    s: CalibrateConfig = _FIXED_FOCAL, prior: FrameState | None = None,
                     saturation: float | None = None,
                     cache: SkyCache | None = None,
                     blind: BlindSearch | None = None) -> FrameResult:
@@ -522,7 +496,7 @@ def _nominal_pixels(nominal: Camera | None, u: np.ndarray) -> np.ndarray:
 
 
 def _blind_verify(image, pyr, k_score, header, blind: BlindSearch, sources: np.ndarray,
-                  noise, s: MatchSettings, saturation, W: int, H: int) -> _Verified | None:
+                  noise, s: CalibrateConfig, saturation, W: int, H: int) -> _Verified | None:
     """Blind solve (:func:`.blind.solve_blind`), R from the matched stars through the
     rigorous chain (apparent ITRS directions), then the usual verification on the blind
     stars. None when no pattern matched."""
@@ -539,9 +513,9 @@ def _blind_verify(image, pyr, k_score, header, blind: BlindSearch, sources: np.n
     if sol is None:
         return None
     u, _ = blind.sky.get(header, blind.stars, W, H)
-    f = sol.focal_px if s.fit_focal else float(header.focal_px)
+    f = sol.focal_px if s.fits_focal else float(header.focal_px)
     fit = solve_rotation(u[sol.matched_star_index], sources[sol.matched_source_index], f, xc,
-                         yc, mirrored=sol.mirrored, fit_focal=s.fit_focal,
+                         yc, mirrored=sol.mirrored, fit_focal=s.fits_focal,
                          reject_floor_px=max(s.reject_floor_px, 2.0))
     xy = reproject(fit.R, u, fit.focal_px, xc, yc)
     xy[(u @ fit.R[2]) <= 0] = np.nan  # the blind stars may be all-sky: none from behind
@@ -597,7 +571,7 @@ def split_runs(frames: pd.DataFrame, max_gap_s: float) -> list[list[int]]:
     return runs
 
 
-def calibrate_run(load_frames, stars: ReferenceStars | None, s: MatchSettings,
+def calibrate_run(load_frames, stars: ReferenceStars | None, s: CalibrateConfig,
                   run_id: str, saturation: float | None = None,
                   blind: BlindSearch | None = None) -> list[FrameResult]:
     """Calibrate a run: ``load_frames`` yields (header, image or an error message) in time

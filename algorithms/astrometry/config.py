@@ -12,8 +12,6 @@ from dataclasses import dataclass
 
 from algorithms.params import param
 
-from .calibrate import MatchSettings
-
 __all__ = ["CalibrateConfig", "with_starting_focal"]
 
 
@@ -69,20 +67,30 @@ class CalibrateConfig:
                                           "calibrate focal --night`) or 'header' (each "
                                           "frame's FOCALPX)")
 
-    def settings(self, camera=None) -> MatchSettings:
-        """The matching settings for a frame of ``camera`` (night.toml), which decides
-        ``fit_focal='auto'``."""
-        d = dataclasses.asdict(self)
-        d.pop("focal_source")
-        d.pop("max_run_frames")
-        d["warm_ranges_px"] = (d.pop("warm_range_px"), d.pop("warm_widen_px"))
-        choice = str(d.pop("fit_focal")).lower()
+    @property
+    def warm_ranges_px(self) -> tuple[float, float]:
+        """The warm search's windows, in the order tried."""
+        return (self.warm_range_px, self.warm_widen_px)
+
+    def for_camera(self, camera=None) -> CalibrateConfig:
+        """This config for a frame of ``camera`` (night.toml): ``fit_focal`` 'auto' decided
+        ('yes' unless the camera's focal_px came from the eq. 1-3 calibration)."""
+        choice = str(self.fit_focal).lower()
         if choice not in ("auto", "yes", "no", "true", "false"):
             raise ValueError(f"calibrate: fit_focal must be 'auto', 'yes' or 'no', got "
                              f"{self.fit_focal!r}")
-        d["fit_focal"] = (choice in ("yes", "true") or choice == "auto" and not (
+        fit = (choice in ("yes", "true") or choice == "auto" and not (
             camera is not None and camera.focal_calibrated))
-        return MatchSettings(**d)
+        return dataclasses.replace(self, fit_focal="yes" if fit else "no")
+
+    @property
+    def fits_focal(self) -> bool:
+        """Refine the focal length with R (``fit_focal`` decided by :meth:`for_camera`)."""
+        choice = str(self.fit_focal).lower()
+        if choice == "auto":
+            raise ValueError("calibrate: fit_focal 'auto' depends on the camera: calibrate "
+                             "with config.for_camera(camera)")
+        return choice in ("yes", "true")
 
 
 def with_starting_focal(header, manifest, source: str):

@@ -11,11 +11,11 @@ backgrounds), :mod:`.pair` (one pair end to end).
 from .analysis import SideResult, detect_side, running_background, stereo_background
 from .blobs import group_fragments, label_pixels, measure_objects
 from .config import DifferenceConfig
-from .detect import DetectParams, candidate_pixels, difference_rule
+from .detect import candidate_pixels, difference_rule
 from .pair import CANDIDATE_COLUMNS, PAIR_COLUMNS, PairInputs, difference_pair
 from .registration import Registration, RegistrationError, fit_registration
 
-__all__ = ["CANDIDATE_COLUMNS", "PAIR_COLUMNS", "DetectParams", "DifferenceConfig",
+__all__ = ["CANDIDATE_COLUMNS", "PAIR_COLUMNS", "DifferenceConfig",
            "PairInputs", "Registration", "RegistrationError", "SideResult",
            "candidate_pixels", "detect_side", "difference_pair", "difference_rule",
            "fit_registration", "group_fragments", "label_pixels", "measure_objects",

@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 
 from .blobs import BLOB_COLUMNS, group_fragments, label_pixels, measure_objects
+from .config import DifferenceConfig
 from .detect import (
     AffineRegion,
-    DetectParams,
     MaskRegion,
     candidate_pixels,
     disc,
@@ -51,7 +51,7 @@ def empty_objects() -> pd.DataFrame:
 
 
 def stereo_background(other: np.ndarray, matrix: np.ndarray, fg_shape: tuple[int, int],
-                      params: DetectParams) -> tuple[np.ndarray, AffineRegion]:
+                      params: DifferenceConfig) -> tuple[np.ndarray, AffineRegion]:
     """I_B of eq. 15 from the other station's frame, and where it is defined.
 
     ``matrix`` maps this frame's pixels to ``other``'s (the star transform).
@@ -63,7 +63,7 @@ def stereo_background(other: np.ndarray, matrix: np.ndarray, fg_shape: tuple[int
 
 
 def running_background(history: list[tuple[np.ndarray, np.ndarray, float]],
-                       fg_shape: tuple[int, int], fg_dtype, params: DetectParams,
+                       fg_shape: tuple[int, int], fg_dtype, params: DifferenceConfig,
                        combine: str = "mean") -> tuple[np.ndarray, MaskRegion]:
     """I_B from earlier frames of the same station: ``[(image, matrix, weight), ...]``.
 
@@ -114,7 +114,7 @@ def running_background(history: list[tuple[np.ndarray, np.ndarray, float]],
             MaskRegion(inner, params.dilate_radius_px))
 
 
-def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DetectParams, *,
+def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DifferenceConfig, *,
                 min_pixels: int = 10, merge_distance_px: float = 12.0,
                 edge_reach_px: float = 1.5, keep_images: bool = False) -> SideResult:
     """Eq. 16-21 on one foreground/background, then components, merging and measurement.

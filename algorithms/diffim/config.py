@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 from algorithms.params import param
 
-from .detect import DetectParams
-
 __all__ = ["DifferenceConfig"]
 
 
@@ -87,25 +85,6 @@ class DifferenceConfig:
                                       "(1 - a) B + a I)")
     history_combine: str = param("mean", "running average: 'mean' (weighted) or 'median'")
     history_max_gap_s: float = param(60.0, "running average: oldest earlier frame used [s]")
-
-    def detect_params(self) -> DetectParams:
-        return DetectParams(
-            eta=self.eta, static_threshold_dnu=self.static_threshold_dnu,
-            threshold_mode=self.threshold_mode, noise_mask_sigma=self.noise_mask_sigma,
-            noise_diff_sigma=self.noise_diff_sigma,
-            background_sigma_px=self.background_sigma_px,
-            dilate_radius_px=self.dilate_radius_px, saturation_dnu=self.saturation_dnu,
-            saturation_min_px=self.saturation_min_px,
-            saturation_grow_px=self.saturation_grow_px,
-            saturation_radial_tol_px=self.saturation_radial_tol_px,
-            saturation_gap_px=self.saturation_gap_px,
-            saturation_link_px=self.saturation_link_px,
-            saturation_zone_scale=self.saturation_zone_scale,
-            saturation_flat_frac=self.saturation_flat_frac,
-            saturation_rescue=self.saturation_rescue,
-            saturation_fragment_px=self.saturation_fragment_px,
-            saturation_counterpart_frac=self.saturation_counterpart_frac,
-            saturation_counterpart_px=self.saturation_counterpart_px)
 
     def validate(self) -> None:
         choices = {"mode": ("stereo", "running_average"), "transform": ("similarity", "rigid"),

@@ -46,35 +46,12 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-__all__ = ["DetectParams", "Levels", "disc", "warp_to", "no_data_value", "gaussian_background",
+from .config import DifferenceConfig
+
+__all__ = ["Levels", "disc", "warp_to", "no_data_value", "gaussian_background",
            "threshold_image", "star_mask", "difference_rule", "candidate_pixels",
            "levels_for", "sky_and_noise", "saturation_level",
            "AffineRegion", "MaskRegion", "kernel_radius"]
-
-
-@dataclass(frozen=True)
-class DetectParams:
-    """The detector's parameters (paper defaults; see the stage config for the docs)."""
-
-    eta: float = 0.4
-    static_threshold_dnu: float = 10.0
-    threshold_mode: str = "noise"
-    noise_mask_sigma: float = 2.0
-    noise_diff_sigma: float = 4.8
-    background_sigma_px: float = 1.0
-    dilate_radius_px: int = 4
-    saturation_dnu: float = 0.0
-    saturation_min_px: int = 3
-    saturation_grow_px: int = 4
-    saturation_radial_tol_px: float = 2.0
-    saturation_gap_px: float = 6.0
-    saturation_link_px: float = 12.0
-    saturation_zone_scale: float = 0.3
-    saturation_flat_frac: float = 0.9
-    saturation_rescue: bool = True
-    saturation_fragment_px: int = 4
-    saturation_counterpart_frac: float = 0.4
-    saturation_counterpart_px: int = 3
 
 
 @dataclass(frozen=True)
@@ -192,7 +169,7 @@ def _weighted_std(values: np.ndarray, counts: np.ndarray) -> float:
     return float(np.sqrt(np.dot((values - mean) ** 2, counts) / counts.sum()))
 
 
-def levels_for(fg: np.ndarray, bg: np.ndarray, params: DetectParams) -> Levels:
+def levels_for(fg: np.ndarray, bg: np.ndarray, params: DifferenceConfig) -> Levels:
     """The offsets and thresholds of eq. 16-21 for this foreground/background."""
     mode = params.threshold_mode
     if mode == "auto":
@@ -222,7 +199,7 @@ def star_mask(fg: np.ndarray, bg: np.ndarray, threshold: float, radius: int) -> 
 
 
 def difference_rule(fg: np.ndarray, bg: np.ndarray, levels: Levels,
-                    params: DetectParams) -> np.ndarray:
+                    params: DifferenceConfig) -> np.ndarray:
     """I_R of eq. 20-21, literally (the reference for :func:`candidate_pixels`), bool."""
     f = fg.astype(np.float32) - np.float32(levels.fg_offset)
     b = bg.astype(np.float32) - np.float32(levels.bg_offset)
@@ -256,7 +233,7 @@ def _dilated_at(mask_of, image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
 
 
 def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
-                     params: DetectParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     params: DifferenceConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pixels of I_R (eq. 21): (xs, ys, I_Delta there), in row-major order.
 
     Same set as :func:`difference_rule`, faster: the difference ``I_Delta > T`` is computed
@@ -398,7 +375,7 @@ class MaskRegion:
 # -- saturated stars ----------------------------------------------------------------------
 
 
-def saturation_level(image: np.ndarray, params: DetectParams) -> float | None:
+def saturation_level(image: np.ndarray, params: DifferenceConfig) -> float | None:
     """The saturation level: the parameter, else the full scale of an integer type."""
     if params.saturation_dnu > 0:
         return float(params.saturation_dnu)

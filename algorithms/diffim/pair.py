@@ -16,7 +16,6 @@ from schemas import get_artifact
 
 from .analysis import detect_side, running_background, stereo_background
 from .config import DifferenceConfig
-from .detect import DetectParams
 from .registration import RegistrationError, common_stars, fit_registration
 
 __all__ = ["PairInputs", "difference_pair", "PAIR_COLUMNS", "CANDIDATE_COLUMNS"]
@@ -82,7 +81,7 @@ def _candidates(objects: pd.DataFrame, pair_id: str, side: str, frame_id: str) -
     return out[CANDIDATE_COLUMNS]
 
 
-def _side_params(params: DetectParams, inp: PairInputs, side: str) -> DetectParams:
+def _side_params(params: DifferenceConfig, inp: PairInputs, side: str) -> DifferenceConfig:
     """The frame's own saturation level (its file's or its station's, in the view) unless the
     configuration sets one."""
     level = inp.saturation.get(side)
@@ -100,7 +99,6 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
     cfg.validate()
     pair = inp.pair
     row = _pair_row(pair, cfg.mode, cfg.transform)
-    params = cfg.detect_params()
     frames = {"left": pair.get("left_frame"), "right": pair.get("right_frame")}
     results: dict = {}
     kw = dict(min_pixels=cfg.min_pixels, merge_distance_px=cfg.merge_distance_px,
@@ -145,7 +143,7 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
         lr = reg.transform.matrix
         rl = reg.transform.inverse().matrix
         for side, fg, other, m in (("left", L, R, lr), ("right", R, L, rl)):
-            p = _side_params(params, inp, side)
+            p = _side_params(cfg, inp, side)
             bg, region = stereo_background(other, m, fg.shape, p)
             results[side] = detect_side(fg, bg, region, p, **kw)
     else:
@@ -173,7 +171,7 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
                 reasons.append(f"{side} frame {fid}: no usable earlier frame"
                                + (f" ({'; '.join(skipped)})" if skipped else ""))
                 continue
-            p = _side_params(params, inp, side)
+            p = _side_params(cfg, inp, side)
             bg, region = running_background(history, fg.shape, fg.dtype, p,
                                             cfg.history_combine)
             results[side] = detect_side(fg, bg, region, p, **kw)

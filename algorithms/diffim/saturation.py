@@ -56,7 +56,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .blobs import group_fragments, label_pixels
-from .detect import DetectParams, disc
+from .config import DifferenceConfig
+from .detect import disc
 
 __all__ = ["SaturatedStars", "find_saturated"]
 
@@ -355,7 +356,7 @@ def _background_max(bg: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int)
     return out
 
 
-def find_saturated(image: np.ndarray, level: float | None, params: DetectParams,
+def find_saturated(image: np.ndarray, level: float | None, params: DifferenceConfig,
                    background: np.ndarray | None = None, fg_offset: float = 0.0,
                    bg_offset: float = 0.0) -> SaturatedStars | None:
     """The saturated stars of ``image`` (pixels >= ``level``), or None if there are none.

@@ -6,8 +6,8 @@ catalog positions).
 """
 
 from .config import TriangulateConfig
-from .identify import IdentifyParams, identify
-from .match import Blobs, MatchParams, MatchResult, blob_uncertainty, match_pair
+from .identify import identify
+from .match import Blobs, MatchResult, blob_uncertainty, match_pair
 
-__all__ = ["Blobs", "IdentifyParams", "MatchParams", "MatchResult", "TriangulateConfig",
-           "blob_uncertainty", "identify", "match_pair"]
+__all__ = ["Blobs", "MatchResult", "TriangulateConfig", "blob_uncertainty", "identify",
+           "match_pair"]

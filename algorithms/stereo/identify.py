@@ -8,31 +8,28 @@ gate. Assignment is one to one within a pair (Hungarian, on the angular distance
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["IdentifyParams", "identify"]
+from .config import TriangulateConfig
+
+__all__ = ["identify", "RANGE_SIGMAS"]
 
 ARCSEC_PER_RAD = 180.0 / np.pi * 3600.0
-
-
-@dataclass(frozen=True)
-class IdentifyParams:
-    max_arcsec: float = 300.0
-    range_frac: float = 0.15
-    range_sigmas: float = 5.0
+#: the range gate's allowance for the detection's own range sigma, on top of
+#: ``ident_range_frac`` of the predicted range
+RANGE_SIGMAS = 5.0
 
 
 def identify(x_left, y_left, x_right, y_right, range_km, sigma_km, pred, focal_left_px,
-             focal_right_px, params: IdentifyParams | None = None):
-    """Identify detections of one pair against that pair's ``predictions`` rows.
+             focal_right_px, params: TriangulateConfig | None = None):
+    """Identify detections of one pair against that pair's ``predictions`` rows, within
+    ``params.ident_max_arcsec`` in each image and ``params.ident_range_frac`` of the range.
 
     Returns (object_id (object array, None where unidentified), left and right angular
     distances in arcsec, range error measured - predicted in km; NaN where unidentified).
     """
-    p = params or IdentifyParams()
+    p = params or TriangulateConfig()
     n = len(x_left)
     ids = np.full(n, None, dtype=object)
     dl = np.full(n, np.nan)
@@ -51,8 +48,8 @@ def identify(x_left, y_left, x_right, y_right, range_km, sigma_km, pred, focal_l
     a_r = a_r / focal_right_px * ARCSEC_PER_RAD
     err = np.asarray(range_km)[:, None] - pr[None, :]
     sig = np.nan_to_num(np.asarray(sigma_km, float), nan=0.0)[:, None]
-    ok = (a_l <= p.max_arcsec) & (a_r <= p.max_arcsec)
-    ok &= np.abs(err) <= p.range_frac * pr[None, :] + p.range_sigmas * sig
+    ok = (a_l <= p.ident_max_arcsec) & (a_r <= p.ident_max_arcsec)
+    ok &= np.abs(err) <= p.ident_range_frac * pr[None, :] + RANGE_SIGMAS * sig
     if not ok.any():
         return ids, dl, dr, de
     cost = np.where(ok, np.hypot(a_l, a_r), 1e9)

@@ -60,7 +60,9 @@ from scipy.optimize import linear_sum_assignment
 
 from geometry import epipolar_segment, range_sigma_km, triangulate
 
-__all__ = ["Blobs", "MatchParams", "MatchResult", "blob_uncertainty", "match_pair",
+from .config import TriangulateConfig
+
+__all__ = ["Blobs", "MatchResult", "blob_uncertainty", "match_pair",
            "timing_sigma_px"]
 
 _BIG = 1e9
@@ -130,32 +132,6 @@ def timing_sigma_px(length_px, exptime_s: float, time_unc_s: float):
 
 
 @dataclass(frozen=True)
-class MatchParams:
-    range_min_km: float = 15000.0
-    range_max_km: float = 50000.0
-    max_epipolar_px: float = 50.0
-    max_crossing_px: float = 5.0
-    max_angle_diff_deg: float = 20.0
-    min_angle_tol_deg: float = 3.0
-    min_length_ratio: float = 0.4
-    min_axis_length_px: float = 6.0
-    sigma_axis_px: float = 0.1
-    sigma_centroid_px: float = 0.45
-    sigma_point_px: float = 0.7
-    partial_ratio: float = 0.8
-    width_excess: float = 1.25
-    part_brightness_ratio: float = 1.5
-    max_overlay_px: float = 1.0
-    max_point_offset_sigmas: float = 3.0
-    max_brightness_ratio: float = 3.0
-    max_sigma_range_frac: float = 0.05
-    symmetric_k: float = 5.0
-    symmetric_floor_km: float = 5.0
-    refine: bool = False
-    exptime_s: float = 5.0
-
-
-@dataclass(frozen=True)
 class Blobs:
     """Candidate blobs of one side: arrays of equal length."""
 
@@ -172,7 +148,7 @@ class Blobs:
     width: np.ndarray
     edge: np.ndarray  # touches the image edge
     brightness: np.ndarray | None = None  # mean DNU (NaN: unknown)
-    # the blob's own 1-sigma uncertainties (None: MatchParams' constants): its centroid across
+    # the blob's own 1-sigma uncertainties (None: the Config's constants): its centroid across
     # the axis (px) and its axis direction (rad); see :func:`blob_uncertainty`
     sig_perp: np.ndarray | None = None
     sig_angle: np.ndarray | None = None
@@ -206,7 +182,7 @@ class Blobs:
                    df.touches_edge.to_numpy(bool), df.mean_dnu.to_numpy(float), perp, ang,
                    tentative)
 
-    def perp(self, p: MatchParams) -> np.ndarray:
+    def perp(self, p: TriangulateConfig) -> np.ndarray:
         """1-sigma position across the axis (px) of each blob's centroid."""
         if self.sig_perp is not None:
             return self.sig_perp
@@ -258,9 +234,9 @@ class MatchResult:
 class _Directional:
     """One direction of the search (A = the side whose centroids give epipolar lines)."""
 
-    def __init__(self, A: Blobs, B: Blobs, cam_a, o_a, cam_b, o_b, p: MatchParams,
+    def __init__(self, A: Blobs, B: Blobs, cam_a, o_a, cam_b, o_b, p: TriangulateConfig,
                  sig_cal_a: float, sig_cal_b: float, dt_s: float, time_unc_a: float,
-                 time_unc_b: float):
+                 time_unc_b: float, exptime_s: float):
         nA, nB = len(A), len(B)
         seg = epipolar_segment(cam_a, o_a, A.x, A.y, cam_b, o_b, p.range_min_km,
                                p.range_max_km)
@@ -332,12 +308,12 @@ class _Directional:
         # TIMEUNC; the couple's longer streak gives the rate, the shorter may be cut): it joins
         # the along-track error, independently per station (hypot(x, 0) is x, to the bit)
         longest = np.maximum(la, lb)
-        self.rate_px_s = timing_sigma_px(longest, p.exptime_s, 1.0)  # px/s
-        along_a = np.hypot(along_a, timing_sigma_px(longest, p.exptime_s, time_unc_a))
-        along_b = np.hypot(along_b, timing_sigma_px(longest, p.exptime_s, time_unc_b))
+        self.rate_px_s = timing_sigma_px(longest, exptime_s, 1.0)  # px/s
+        along_a = np.hypot(along_a, timing_sigma_px(longest, exptime_s, time_unc_a))
+        along_b = np.hypot(along_b, timing_sigma_px(longest, exptime_s, time_unc_b))
         pt_a = np.where(elong_a, perp_a_blob, p.sigma_point_px)
         pt_b = np.where(elong_b, perp_b_blob, p.sigma_point_px)
-        speed = np.maximum(A.length, 0.0) / max(p.exptime_s, 1e-9)  # px/s
+        speed = np.maximum(A.length, 0.0) / max(exptime_s, 1e-9)  # px/s
         motion = np.abs(dt_s) * speed[:, None] * cos_t
         cen_a = np.sqrt((along_a * cos_t) ** 2 + (pt_a[:, None] * sin_t) ** 2
                         + sig_cal_a**2 + 0.5 * motion**2)
@@ -418,17 +394,20 @@ def _time_unc(value: float | None) -> float:
 
 
 def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
-               params: MatchParams | None = None, *, sigma_cal_left_px: float = 0.0,
-               sigma_cal_right_px: float = 0.0, dt_s: float = 0.0,
+               params: TriangulateConfig | None = None, *, exptime_s: float = 5.0,
+               sigma_cal_left_px: float = 0.0, sigma_cal_right_px: float = 0.0, dt_s: float = 0.0,
                time_unc_left_s: float = 0.0, time_unc_right_s: float = 0.0) -> MatchResult:
     """Match the candidates of one pair, triangulate, validate, assign one to one.
 
-    ``sigma_cal_*_px`` are the calibrations' pointing uncertainties; ``dt_s`` the right minus
-    left mid-exposure time; ``time_unc_*_s`` each frame's 1-sigma time uncertainty (TIMEUNC,
-    s; 0 leaves every sigma as without it). Returns every couple whose right centroid lies
-    within ``max_epipolar_px`` of the left centroid's gated epipolar segment, with its outcome.
+    ``params`` is the ``triangulate`` stage's Config; ``exptime_s`` the exposure time (a
+    streak's length over it is the object's rate, which a time uncertainty turns into a
+    position sigma along the track); ``sigma_cal_*_px`` the calibrations' pointing
+    uncertainties; ``dt_s`` the right minus left mid-exposure time; ``time_unc_*_s`` each
+    frame's 1-sigma time uncertainty (TIMEUNC, s; 0 leaves every sigma as without it).
+    Returns every couple whose right centroid lies within ``max_epipolar_px`` of the left
+    centroid's gated epipolar segment, with its outcome.
     """
-    p = params or MatchParams()
+    p = params or TriangulateConfig()
     sl, sr = _sigma_cal(sigma_cal_left_px), _sigma_cal(sigma_cal_right_px)
     tl, tr = _time_unc(time_unc_left_s), _time_unc(time_unc_right_s)
     nL, nR = len(left), len(right)
@@ -441,12 +420,13 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
         return nothing
     o_l = np.asarray(o_l_km, float)
     o_r = np.asarray(o_r_km, float)
-    lr = _Directional(left, right, cam_l, o_l, cam_r, o_r, p, sl, sr, dt_s, tl, tr)
+    lr = _Directional(left, right, cam_l, o_l, cam_r, o_r, p, sl, sr, dt_s, tl, tr, exptime_s)
     i, j = np.nonzero(lr.near)
     n = len(i)
     if n == 0:
         return nothing
-    rl = _Directional(right, left, cam_r, o_r, cam_l, o_l, p, sr, sl, -dt_s, tr, tl)
+    rl = _Directional(right, left, cam_r, o_r, cam_l, o_l, p, sr, sl, -dt_s, tr, tl,
+                     exptime_s)
     # left-to-right points, triangulated
     xl, yl = lr.xa[i, j], lr.ya[i, j]
     xr, yr = lr.xb[i, j], lr.yb[i, j]
@@ -581,7 +561,7 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
 
 
 def _overlay(A: Blobs, B: Blobs, i, j, elong_a, elong_b, cam_a, o_a, cam_b, o_b, range_km,
-             tol_px, p: MatchParams, contain=None):
+             tol_px, p: TriangulateConfig, contain=None):
     """Do the left streaks i, carried into the right image at the triangulated range, and the
     right streaks j lie on one line (the shorter's ends within ``tol_px`` plus 3 sigma of the
     longer's axis, whose direction is uncertain too) with overlapping extents? Where

@@ -178,7 +178,7 @@ class CalibrateStage(Stage):
 
         station = refs[0]["station"] if refs else None
         camera = camera_of(io, station) if station is not None else None
-        settings = self.config.settings(camera)
+        settings = self.config.for_camera(camera)
         blind = _blind_search(io, camera) if settings.blind else None
         results = calibrate_run(frames(), stars, settings, unit, blind=blind)
         cal, matches = result_tables(results)

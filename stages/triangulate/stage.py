@@ -16,14 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from algorithms.stereo import (
-    Blobs,
-    IdentifyParams,
-    MatchParams,
-    TriangulateConfig,
-    identify,
-    match_pair,
-)
+from algorithms.stereo import Blobs, TriangulateConfig, identify, match_pair
 from geometry import Camera, Station
 from geometry.camera import star_tracking_rotation
 from schemas import get_artifact
@@ -115,24 +108,6 @@ class TriangulateStage(Stage):
     }
     Config = TriangulateConfig
 
-    def match_params(self, exptime_s: float = 5.0) -> MatchParams:
-        c = self.config
-        return MatchParams(
-            range_min_km=c.range_min_km, range_max_km=c.range_max_km,
-            max_epipolar_px=c.max_epipolar_px, max_crossing_px=c.max_crossing_px,
-            max_overlay_px=c.max_overlay_px, max_angle_diff_deg=c.max_angle_diff_deg,
-            min_angle_tol_deg=c.min_angle_tol_deg,
-            min_length_ratio=c.min_length_ratio,
-            max_point_offset_sigmas=c.max_point_offset_sigmas,
-            max_brightness_ratio=c.max_brightness_ratio,
-            max_sigma_range_frac=c.max_sigma_range_frac,
-            min_axis_length_px=c.min_axis_length_px, sigma_axis_px=c.sigma_axis_px,
-            sigma_centroid_px=c.sigma_centroid_px, sigma_point_px=c.sigma_point_px,
-            symmetric_k=c.symmetric_k, symmetric_floor_km=c.symmetric_floor_km,
-            partial_ratio=c.partial_ratio, width_excess=c.width_excess,
-            part_brightness_ratio=c.part_brightness_ratio,
-            refine=c.refine, exptime_s=exptime_s)
-
     def units(self, io) -> list[str]:
         pairs = _table(io, "pairs")
         return sorted(pairs.pair_id[pairs.status == "paired"].tolist())
@@ -205,7 +180,7 @@ class TriangulateStage(Stage):
                                 c.blob_uncertainty)
         status.update(n_left=len(left), n_right=len(right))
         exptime = next((s.exptime_s for s in manifest.schedule if s.region == pair.region), 5.0)
-        res = match_pair(left, right, cam_l, o_l, cam_r, o_r, self.match_params(exptime),
+        res = match_pair(left, right, cam_l, o_l, cam_r, o_r, c, exptime_s=exptime,
                          sigma_cal_left_px=sig_l, sigma_cal_right_px=sig_r, dt_s=dt,
                          time_unc_left_s=_time_unc_s(io, st_l.id, pair.left_frame),
                          time_unc_right_s=_time_unc_s(io, st_r.id, pair.right_frame))
@@ -219,8 +194,7 @@ class TriangulateStage(Stage):
             pp = _rows(io, "predictions", "pair_id", unit)
             got = identify(res.x_left[det], res.y_left[det], res.x_right[det],
                            res.y_right[det], res.range_left_km[det], res.sigma_range_km[det],
-                           pp, cam_l.focal_px, cam_r.focal_px,
-                           IdentifyParams(c.ident_max_arcsec, c.ident_range_frac))
+                           pp, cam_l.focal_px, cam_r.focal_px, c)
             ids[det], dl[det], dr[det], de[det] = got
         out["matches"] = pd.DataFrame({
             "pair_id": unit, "left_blob": left.blob_id[res.i].astype(np.int32),
