@@ -9,6 +9,7 @@ align and differencing finds too many candidates.
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 
 import numpy as np
@@ -16,11 +17,13 @@ import pandas as pd
 import pytest
 from _truth_calibration import score_candidates
 
+from algorithms.astrometry import CalibrateConfig
 from pipelines.runner import run_stage, stage_order
 from schemas import Archive, read_raw_frame, read_table, write_raw_frame, write_table
 from stages import STAGES
 from stages.difference import DifferenceConfig
 from stages.rematch import RETRY_RUN_ID, RematchConfig, RematchStage
+from stages.rematch.config import PARTS
 
 BAD = "marisel-00003"
 BAD_PAIR = "feleacu-00003__marisel-00003"
@@ -86,6 +89,21 @@ def test_rematch_runs_after_difference_and_before_the_consumers():
     # its parameters are calibrate's and difference's, with their defaults
     cfg = RematchConfig()
     assert cfg.calibrate_cold_range_px == 300.0 and cfg.difference_max_candidates == 30
+
+
+def test_rematch_config_holds_every_calibrate_and_difference_parameter_once_in_order():
+    """A parameter added to CalibrateConfig or DifferenceConfig must be added to
+    RematchConfig too (a field naming it), with its default and doc, or the retry ignores it."""
+    expected = [(prefix + f.name, f.default, f"({cls.__name__}) {f.metadata['doc']}")
+                for prefix, cls in PARTS for f in dataclasses.fields(cls)]
+    got = [(f.name, f.default, f.metadata["doc"]) for f in dataclasses.fields(RematchConfig)]
+    assert got == expected
+
+
+def test_rematch_config_gives_the_retry_the_parameters_set_on_it():
+    cfg = RematchConfig(calibrate_cold_range_px=150.0, difference_max_candidates=3)
+    assert cfg.calibrate_config() == CalibrateConfig(cold_range_px=150.0)
+    assert cfg.difference_config() == DifferenceConfig(max_candidates=3)
 
 
 def test_a_wrong_calibration_is_retried_cold_and_the_pair_is_ranged(calibrated, tmp_path):

@@ -27,7 +27,6 @@ Set a parameter of calibrate or difference here too (``calibrate_<name>``,
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -47,31 +46,12 @@ from stages._frames import camera_of, read_frame, read_view
 from stages._pair_inputs import pair_inputs
 from stages.base import Connection, Stage, register_stage
 
+from .config import RematchConfig
+
 __all__ = ["RematchConfig", "RematchStage", "RETRY_RUN_ID"]
 
 #: ``run_id`` of a frame's calibration made by the retry.
 RETRY_RUN_ID = "rematch"
-_PREFIXES = (("calibrate_", CalibrateConfig), ("difference_", DifferenceConfig))
-
-
-def _config_class() -> type:
-    fields = []
-    for prefix, cls in _PREFIXES:
-        for f in dataclasses.fields(cls):
-            doc = f.metadata.get("doc", "")
-            fields.append((prefix + f.name, f.type,
-                           dataclasses.field(default=f.default,
-                                             metadata={"doc": f"({cls.__name__}) {doc}"})))
-    ns = {"__doc__": "The retry's calibrate_* and difference_* parameters (defaults: those "
-                     "of the calibrate and difference stages).",
-          "sub": lambda self, prefix, cls: cls(**{f.name: getattr(self, prefix + f.name)
-                                                  for f in dataclasses.fields(cls)})}
-    cls = dataclasses.make_dataclass("RematchConfig", fields, frozen=True, namespace=ns)
-    cls.__module__ = __name__  # pickled by reference (dask workers)
-    return cls
-
-
-RematchConfig = _config_class()
 
 
 def _columns(artifact: str) -> list[str]:
@@ -112,10 +92,10 @@ class RematchStage(Stage):
     Config = RematchConfig
 
     def calibrate_config(self) -> CalibrateConfig:
-        return self.config.sub("calibrate_", CalibrateConfig)
+        return self.config.calibrate_config()
 
     def difference_config(self) -> DifferenceConfig:
-        return self.config.sub("difference_", DifferenceConfig)
+        return self.config.difference_config()
 
     def units(self, io) -> list[str]:
         self.difference_config().validate()
@@ -145,7 +125,7 @@ class RematchStage(Stage):
             res = failed_result(header, "failed", f"no reference stars for region {region!r}")
         else:
             try:
-                settings = self.calibrate_config().settings(camera_of(io, header.station))
+                settings = self.calibrate_config().for_camera(camera_of(io, header.station))
                 res = calibrate_frame(image, header, stars, settings,
                                       prior=None, saturation=view.saturation)
             except (ValueError, np.linalg.LinAlgError) as exc:
