@@ -12,10 +12,13 @@ configure_offline()
 
 from geometry.camera import (  # noqa: E402
     Camera,
+    camera_rays,
     earth_rotation,
+    pinhole_pixels,
     quaternion_to_rotation,
     rotation_angle_between,
     rotation_from_radec,
+    rotation_from_vector,
     rotation_look_at,
     rotation_to_quaternion,
     star_tracking_rotation,
@@ -68,6 +71,9 @@ from geometry.triangulate import (  # noqa: E402
 
 __all__ = [
     "Camera",
+    "camera_rays",
+    "pinhole_pixels",
+    "rotation_from_vector",
     "earth_rotation",
     "star_tracking_rotation",
     "ClosestApproach",

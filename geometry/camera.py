@@ -28,6 +28,9 @@ from geometry.sky import radec_to_unit, star_unit_vectors_itrs, unit_to_radec
 
 __all__ = [
     "Camera",
+    "camera_rays",
+    "pinhole_pixels",
+    "rotation_from_vector",
     "earth_rotation",
     "star_tracking_rotation",
     "quaternion_to_rotation",
@@ -44,6 +47,36 @@ def _check_orthonormal(R: np.ndarray) -> None:
     err = np.max(np.abs(R @ R.T - np.eye(3)))
     if not err < _ORTHO_TOL:
         raise ValueError(f"R is not orthonormal (max |R R^T - I| = {err:.3g})")
+
+
+def pinhole_pixels(c, focal_px: float, xc: float, yc: float):
+    """Pixels ``(x, y)`` of directions ``c`` ``(..., 3)`` in camera axes (eq. 14):
+    ``x = xc + f cx/cz``, ``y = yc + f cy/cz``; no check that ``cz > 0``
+    (:meth:`Camera.project` makes it)."""
+    c = np.asarray(c, float)
+    return xc + focal_px * c[..., 0] / c[..., 2], yc + focal_px * c[..., 1] / c[..., 2]
+
+
+def camera_rays(x, y, focal_px: float, xc: float, yc: float) -> np.ndarray:
+    """Unit rays ``(..., 3)`` in camera axes of pixels ``(x, y)``: ``((x - xc)/f, (y - yc)/f,
+    1)`` normalised, the inverse of :func:`pinhole_pixels` (:meth:`Camera.unproject` turns
+    them into ITRS)."""
+    x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+    c = np.stack([(x - xc) / focal_px, (y - yc) / focal_px, np.ones_like(x)], axis=-1)
+    c /= np.linalg.norm(c, axis=-1, keepdims=True)
+    return c
+
+
+def rotation_from_vector(w) -> np.ndarray:
+    """The rotation matrix ``exp([w]x)`` of a rotation vector ``w`` (axis times angle, rad;
+    Rodrigues' formula); ``I + [w]x`` below 1e-12 rad."""
+    w = np.asarray(w, float)
+    t = float(np.linalg.norm(w))
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if t < 1e-12:
+        return np.eye(3) + K
+    K /= t
+    return np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,11 +152,11 @@ class Camera:
             ``cz > 0``.
         """
         c = np.asarray(u_itrs, float) @ self.R.T
-        cz = c[..., 2]
-        in_front = cz > 0
+        in_front = c[..., 2] > 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            x = np.where(in_front, self.xc + self.focal_px * c[..., 0] / cz, np.nan)
-            y = np.where(in_front, self.yc + self.focal_px * c[..., 1] / cz, np.nan)
+            x, y = pinhole_pixels(c, self.focal_px, self.xc, self.yc)
+            x = np.where(in_front, x, np.nan)
+            y = np.where(in_front, y, np.nan)
         return x, y, in_front
 
     def project_points(self, points_km, origin_km):
@@ -132,13 +165,7 @@ class Camera:
 
     def unproject(self, x, y):
         """Pixels -> unit ITRS directions of the rays, shape ``(..., 3)``."""
-        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        c = np.stack(
-            [(x - self.xc) / self.focal_px, (y - self.yc) / self.focal_px, np.ones_like(x)],
-            axis=-1,
-        )
-        c /= np.linalg.norm(c, axis=-1, keepdims=True)
-        return c @ self.R
+        return camera_rays(x, y, self.focal_px, self.xc, self.yc) @ self.R
 
     def in_image(self, x, y, margin=0.0):
         """True where (x, y) lies on the sensor, at least ``margin`` px inside its edges.

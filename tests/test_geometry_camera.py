@@ -10,9 +10,12 @@ from hypothesis import strategies as st
 
 from geometry import (
     Camera,
+    camera_rays,
+    pinhole_pixels,
     quaternion_to_rotation,
     rotation_angle_between,
     rotation_from_radec,
+    rotation_from_vector,
     rotation_look_at,
     rotation_to_quaternion,
     star_unit_vectors_itrs,
@@ -207,3 +210,20 @@ def test_star_tracking_rotation_keeps_stars_still_against_astropy(paper_feleacu)
         u_t = star_unit_vectors_itrs(ra, dec, t_mid + dt * u.s, location=paper_feleacu.location)
         x, y, _ = Camera(star_tracking_rotation(R_mid, dt), 79800.0, 2352, 1568).project(u_t)
         assert np.max(np.hypot(x - x0, y - y0)) < 0.02
+
+
+def test_rotation_from_vector_turns_about_the_vector_by_its_length():
+    a = 0.3
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(rotation_from_vector([0.0, 0.0, a]), Rz, atol=1e-15)
+    tiny = rotation_from_vector([1e-13, 0.0, 0.0])  # first order below 1e-12 rad
+    np.testing.assert_allclose(tiny @ tiny.T, np.eye(3), atol=1e-15)
+
+
+def test_camera_rays_are_the_pixels_pinhole_pixels_gives_back():
+    x, y = np.array([10.0, 1200.5, 2300.0]), np.array([5.0, 780.0, 1500.25])
+    rays = camera_rays(x, y, 5000.0, 1176.0, 784.0)
+    np.testing.assert_allclose(np.linalg.norm(rays, axis=-1), 1.0)
+    px, py = pinhole_pixels(rays, 5000.0, 1176.0, 784.0)
+    np.testing.assert_allclose(px, x, atol=1e-9)
+    np.testing.assert_allclose(py, y, atol=1e-9)

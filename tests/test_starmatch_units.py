@@ -15,7 +15,6 @@ from algorithms.astrometry.refine import psf_fit, refine_paper, refine_stars
 from algorithms.astrometry.rotation import (
     gauss_newton_eq14,
     nearest_rotation,
-    pixel_rays,
     reproject,
     solve_rotation,
     wahba,
@@ -31,6 +30,7 @@ from algorithms.astrometry.search import (
 from algorithms.astrometry.wcs import fit_tan_wcs, wcs_from_row
 from geometry import (
     Camera,
+    camera_rays,
     itrs_to_radec_deg,
     rotation_angle_between,
     rotation_look_at,
@@ -65,7 +65,8 @@ def _render(W, H, xy, flux, rng, sigma=1.4, bg=5.0):
 def test_wahba_recovers_the_rotation_from_exact_rays(mirrored):
     cam = _camera(mirrored)
     u, xy = _stars_in(cam, 12, np.random.default_rng(1))
-    R = wahba(u, pixel_rays(xy, cam.focal_px, cam.xc, cam.yc), mirrored=mirrored)
+    R = wahba(u, camera_rays(xy[:, 0], xy[:, 1], cam.focal_px, cam.xc, cam.yc),
+              mirrored=mirrored)
     assert np.linalg.det(R) == pytest.approx(-1.0 if mirrored else 1.0)
     assert np.max(np.abs(R - cam.R)) < 1e-12
 

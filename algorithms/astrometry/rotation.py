@@ -23,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RotationFit", "pixel_rays", "wahba", "refine_rotation", "solve_rotation",
+from geometry.camera import camera_rays, pinhole_pixels, rotation_from_vector
+
+__all__ = ["RotationFit", "wahba", "refine_rotation", "solve_rotation",
            "reproject", "gauss_newton_eq14", "nearest_rotation", "MIRROR"]
 
 MIRROR = np.diag([-1.0, 1.0, 1.0])
@@ -42,14 +44,6 @@ class RotationFit:
         return int(np.count_nonzero(self.used))
 
 
-def pixel_rays(xy: np.ndarray, focal_px: float, xc: float, yc: float) -> np.ndarray:
-    """Unit camera-frame rays (N, 3) of pixels (N, 2)."""
-    xy = np.asarray(xy, float)
-    v = np.stack([(xy[:, 0] - xc) / focal_px, (xy[:, 1] - yc) / focal_px,
-                  np.ones(len(xy))], axis=-1)
-    return v / np.linalg.norm(v, axis=1, keepdims=True)
-
-
 def wahba(u: np.ndarray, v: np.ndarray, weights: np.ndarray | None = None, *,
           mirrored: bool = False) -> np.ndarray:
     """Orthonormal R with ``v_i ~ R u_i`` (det +1; det -1 when ``mirrored``)."""
@@ -65,18 +59,9 @@ def wahba(u: np.ndarray, v: np.ndarray, weights: np.ndarray | None = None, *,
 
 
 def reproject(R: np.ndarray, u: np.ndarray, focal_px: float, xc: float, yc: float):
-    c = np.asarray(u, float) @ np.asarray(R).T
-    return np.stack([xc + focal_px * c[:, 0] / c[:, 2], yc + focal_px * c[:, 1] / c[:, 2]],
+    """Pixels (N, 2) of unit vectors ``u`` (N, 3) through R (eq. 14), in front or not."""
+    return np.stack(pinhole_pixels(np.asarray(u, float) @ np.asarray(R).T, focal_px, xc, yc),
                     axis=-1)
-
-
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    t = float(np.linalg.norm(w))
-    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    if t < 1e-12:
-        return np.eye(3) + K
-    K /= t
-    return np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
 
 
 def refine_rotation(R: np.ndarray, u: np.ndarray, xy: np.ndarray, focal_px: float, xc: float,
@@ -109,7 +94,7 @@ def refine_rotation(R: np.ndarray, u: np.ndarray, xy: np.ndarray, focal_px: floa
         if fit_focal:
             J = np.concatenate([J, np.concatenate([cx / cz, cy / cz])[:, None]], axis=1)
         delta, *_ = np.linalg.lstsq(J * sw[:, None], -r * sw, rcond=None)
-        R = _rodrigues(delta[:3]) @ R
+        R = rotation_from_vector(delta[:3]) @ R
         if fit_focal:
             f += float(delta[3])
         if np.max(np.abs(delta[:3])) < 1e-12:
@@ -150,7 +135,8 @@ def solve_rotation(u: np.ndarray, xy: np.ndarray, focal_px: float, xc: float, yc
             return nearest_rotation(gauss_newton_eq14(u[sel], xy[sel], f, xc, yc)), f
         if solver == "wahba":
             w = None if weights is None else weights[sel]
-            R = wahba(u[sel], pixel_rays(xy[sel], f, xc, yc), w, mirrored=mirrored)
+            rays = camera_rays(xy[sel, 0], xy[sel, 1], f, xc, yc)
+            R = wahba(u[sel], rays, w, mirrored=mirrored)
             return refine_rotation(R, u[sel], xy[sel], f, xc, yc, fit_focal=fit_focal,
                                    weights=w)
         raise ValueError(f"solver must be 'wahba' or 'eq14', got {solver!r}")
