@@ -14,12 +14,12 @@ import pytest
 from astropy.io import fits
 from astropy.wcs import WCS
 
+from algorithms.astrometry.wcs import wcs_from_row
 from pipelines.ingest import ingest_folder
 from pipelines.night import run_nights
 from schemas import Archive, read_table
 from stages.catalog.stage import CatalogStage
 from stages.starmatch.stage import CalibrateStage
-from stages.starmatch.wcs import wcs_from_row
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "testdata" / "real" / "seestar"
 pytestmark = [pytest.mark.skipif(not REAL.is_dir(), reason="../shared/testdata/real is absent "

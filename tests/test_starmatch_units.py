@@ -8,27 +8,18 @@ from astropy import units
 from astropy.time import Time
 from astropy.wcs import WCS
 
-from geometry import (
-    Camera,
-    itrs_to_radec_deg,
-    rotation_angle_between,
-    rotation_look_at,
-    star_unit_vectors_itrs,
-)
-from pipelines.simulate.render import add_gaussian
-from stages.starmatch.asterism import match_asterisms, match_similar_triangles
-from stages.starmatch.calibrate import split_runs
-from stages.starmatch.project import nominal_camera, predict_pixels, tangent_plane_pixels
-from stages.starmatch.refine import psf_fit, refine_paper, refine_stars
-from stages.starmatch.rotation import (
+from algorithms.astrometry.asterism import match_asterisms, match_similar_triangles
+from algorithms.astrometry.calibrate import split_runs
+from algorithms.astrometry.project import nominal_camera, predict_pixels, tangent_plane_pixels
+from algorithms.astrometry.refine import psf_fit, refine_paper, refine_stars
+from algorithms.astrometry.rotation import (
     gauss_newton_eq14,
     nearest_rotation,
-    pixel_rays,
     reproject,
     solve_rotation,
     wahba,
 )
-from stages.starmatch.search import (
+from algorithms.astrometry.search import (
     Hypothesis,
     Pyramid,
     SearchSpace,
@@ -36,7 +27,16 @@ from stages.starmatch.search import (
     correlate_sparse,
     search,
 )
-from stages.starmatch.wcs import fit_tan_wcs, wcs_from_row
+from algorithms.astrometry.wcs import fit_tan_wcs, wcs_from_row
+from geometry import (
+    Camera,
+    camera_rays,
+    itrs_to_radec_deg,
+    rotation_angle_between,
+    rotation_look_at,
+    star_unit_vectors_itrs,
+)
+from pipelines.simulate.render import add_gaussian
 
 ARCSEC = np.radians(1 / 3600)
 
@@ -65,7 +65,8 @@ def _render(W, H, xy, flux, rng, sigma=1.4, bg=5.0):
 def test_wahba_recovers_the_rotation_from_exact_rays(mirrored):
     cam = _camera(mirrored)
     u, xy = _stars_in(cam, 12, np.random.default_rng(1))
-    R = wahba(u, pixel_rays(xy, cam.focal_px, cam.xc, cam.yc), mirrored=mirrored)
+    R = wahba(u, camera_rays(xy[:, 0], xy[:, 1], cam.focal_px, cam.xc, cam.yc),
+              mirrored=mirrored)
     assert np.linalg.det(R) == pytest.approx(-1.0 if mirrored else 1.0)
     assert np.max(np.abs(R - cam.R)) < 1e-12
 
@@ -347,7 +348,7 @@ def test_wcs_has_one_based_crpix_and_maps_rays_to_their_pixels(paper_feleacu):
 def test_a_runs_cached_icrs_transform_gives_the_rigorous_wcs(frame_header):
     import dataclasses
 
-    from stages.starmatch.calibrate import ReferenceStars, SkyCache
+    from algorithms.astrometry.calibrate import ReferenceStars, SkyCache
 
     rng = np.random.default_rng(13)
     n = 60  # reference stars over the region, as the catalog stage gives them

@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
+from algorithms.stereo import Blobs, TriangulateConfig, identify, match_pair
 from geometry import Camera, rotation_look_at
-from stages.triangulate import Blobs, MatchParams, identify, match_pair
 
 
 def _blobs(segments, edge=None):
@@ -164,7 +164,7 @@ def test_sigma_is_honest_under_pixel_noise(paper_stereo_rig):
     rig = paper_stereo_rig
     rng = np.random.default_rng(3)
     X0 = rig["target"]
-    p = MatchParams(sigma_axis_px=0.15, sigma_centroid_px=1.0)  # the noise below
+    p = TriangulateConfig(sigma_axis_px=0.15, sigma_centroid_px=1.0)  # the noise below
     z = []
     for _ in range(200):
         X = X0 + rng.normal(0, 30.0, 3)
@@ -333,7 +333,7 @@ def test_sigma_is_honest_for_fragments_under_pixel_noise(paper_stereo_rig):
             sides.append(dataclasses.replace(blob, sig_perp=np.array([sig_perp]),
                                              sig_angle=np.array([ang])))
         res = match_pair(sides[0], sides[1], rig["cam_l"], rig["o_l"], rig["cam_r"],
-                         rig["o_r"], MatchParams(sigma_centroid_px=0.3))
+                         rig["o_r"], TriangulateConfig(sigma_centroid_px=0.3))
         if len(res.detections):
             k = res.detections[0]
             z.append((res.range_left_km[k] - np.linalg.norm(X - rig["o_l"]))
@@ -348,7 +348,7 @@ def test_blob_uncertainty_matches_thresholded_noisy_streaks():
     """The model against an independent computation: Gaussian streaks (FWHM 3.4 px, 30 DNU
     over a noise of 2.5 DNU) thresholded at 10 DNU, their pixel sets' perpendicular mean and
     principal axis (numpy covariance) scattered over 300 noise draws."""
-    from stages.triangulate import blob_uncertainty
+    from algorithms.stereo import blob_uncertainty
 
     rng = np.random.default_rng(11)
     s = 3.4 / 2.355
