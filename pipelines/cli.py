@@ -67,7 +67,8 @@ def cmd_stages(args: argparse.Namespace) -> int:
                      "doc": (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else "",
                      "inputs": {k: c.artifact for k, c in cls.inputs.items()},
                      "outputs": {k: c.artifact for k, c in cls.outputs.items()},
-                     "needs_stereo": cls.needs_stereo, "params": cls.params()})
+                     "needs_stereo": cls.needs_stereo, "on_demand": cls.on_demand,
+                     "params": cls.params()})
     if args.json:
         print(json.dumps(rows, indent=2, default=str))
         return 0
@@ -79,6 +80,9 @@ def cmd_stages(args: argparse.Namespace) -> int:
         print("  outputs: " + ", ".join(f"{k}={v}" for k, v in r["outputs"].items()))
         if r["needs_stereo"]:
             print("  stereo: needs two stations (not run on a night of one)")
+        if r["on_demand"]:
+            print(f"  on demand: `skyrange run NIGHT --stage {r['name']}` runs it; a night's "
+                  "run keeps it current once it has run there")
         for p in r["params"]:
             print(f"  --set {p['name']}={p['default']!r}  ({p['type']}) {p['doc']}")
     return 0
@@ -148,12 +152,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         if args.set:
             raise ContractError("--set needs --stage (parameters belong to one stage)")
-        chosen = stage_order()
-    if not chosen:
+        chosen = None  # each night's: run_nights chooses (on-demand stages once they ran)
+    if not STAGES:
         print("no stages registered: nothing to run")
         return 0
     t0 = time.time()
-    split = any(cls.run_unit is not Stage.run_unit for cls in chosen)
+    split = any(cls.run_unit is not Stage.run_unit for cls in chosen or stage_order())
     with make_executor(args.workers, args.scheduler, start_now=split) as executor:
         reports = run_nights(archive, args.nights, stages=chosen, configs=configs,
                              force=args.force, executor=executor, progress=Progress(),
@@ -210,7 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "run", help="run the stages (or one) on nights; skips what is current",
         description="Runs the stages in dependency order on each night, skipping those whose "
-                    "outputs are current (by content hash). Each night is locked while it runs: "
+                    "outputs are current (by content hash); an on-demand stage (`skyrange "
+                    "stages` says which) only with --stage, or once it has run on the night. "
+                    "Each night is locked while it runs: "
                     "a night another run, audit or merge is writing is refused, naming it. A "
                     "night that lacks something no stage makes (a "
                     "second station, a star catalog, element sets) runs the stages that do "

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from schemas import Archive, ContractError, get_artifact, read_table
-from stages.base import Stage
+from stages.base import STAGES, Stage
 
 from . import provenance as prov
 from .locks import NightLocked, night_lock
@@ -40,7 +40,8 @@ from .runner import (
     stage_order,
 )
 
-__all__ = ["NightReport", "run_nights", "night_summary", "Progress", "check_night_records"]
+__all__ = ["NightReport", "run_nights", "night_summary", "Progress", "check_night_records",
+           "night_stages"]
 
 log = logging.getLogger("skyrange.night")
 _current = threading.local()
@@ -121,17 +122,27 @@ def night_summary(archive: Archive, night: str) -> dict[str, Any]:
     return out
 
 
-def _run_one(archive: Archive, night: str, stages: list[type[Stage]], configs: dict,
+def night_stages(archive: Archive, night: str) -> list[type[Stage]]:
+    """The stages a night's run runs when none are named: every stage in dependency order,
+    but an on-demand one (:attr:`~stages.base.Stage.on_demand`) only once it has run on the
+    night (it has a provenance record there): then it is kept current like the others."""
+    return [cls for cls in stage_order() if not cls.on_demand
+            or archive.provenance_path(night, cls.name).is_file()]
+
+
+def _run_one(archive: Archive, night: str, stages: list[type[Stage]] | None, configs: dict,
              force: bool, executor, progress) -> NightReport:
     """One night, holding its writer lock (:func:`~pipelines.locks.night_lock`) throughout;
-    a night another writer holds is refused (``error``, one line naming the holder)."""
+    a night another writer holds is refused (``error``, one line naming the holder).
+    ``stages`` None: :func:`night_stages`, chosen once the lock is held."""
     t0 = time.time()
     with contextlib.ExitStack() as held:
         try:
             held.enter_context(night_lock(archive, night, "run"))
         except NightLocked as exc:
             return NightReport(night, error=str(exc), seconds=time.time() - t0, logged=False)
-        return _run_locked(archive, night, stages, configs, force, executor, progress, t0)
+        chosen = stages if stages is not None else night_stages(archive, night)
+        return _run_locked(archive, night, chosen, configs, force, executor, progress, t0)
 
 
 def _run_locked(archive: Archive, night: str, stages: list[type[Stage]], configs: dict,
@@ -182,6 +193,9 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     """
     producers = _producers()
     names = {cls.name for cls in stages}
+    # an on-demand stage that has not run on the night made nothing that could be stale
+    absent = {name for name, cls in STAGES.items() if cls.on_demand and name not in names
+              and not archive.provenance_path(night, name).is_file()}
     done: dict[str, RunResult] = {}
 
     def not_run(name: str | None) -> RunResult | None:
@@ -208,7 +222,7 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
         try:
             result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
                                executor=executor, progress=progress,
-                               upstream_checked=upstream <= names, **hooks)
+                               upstream_checked=upstream <= names | absent, **hooks)
         except CannotRun as exc:
             log.info("%s %s: not run: %s", night, cls.name, exc)
             return RunResult(cls.name, night, NOT_RUN, reason=str(exc))
@@ -289,7 +303,8 @@ def run_nights(archive: Archive, nights: list[str], *, stages: list[type[Stage]]
                configs: dict[str, Any] | None = None, force: bool = False, executor=None,
                progress=None, parallel_nights: int = 4,
                verify: bool = False) -> list[NightReport]:
-    """Run ``stages`` (default: all, in dependency order) on each night; reports in order.
+    """Run ``stages`` (default: :func:`night_stages` of each night) on each night; reports in
+    order.
 
     Each night is run holding its writer lock; a night another writer holds is refused (its
     report's ``error`` names the holder) and the others go on. ``verify``: every input and
@@ -301,7 +316,6 @@ def run_nights(archive: Archive, nights: list[str], *, stages: list[type[Stage]]
         A night has no manifest; :class:`~pipelines.provenance.UnsafeRecord`: a record of a
         night names a file outside its stage's folder (or night), nothing is run.
     """
-    chosen = stages if stages is not None else stage_order()
     nights = list(dict.fromkeys(nights))  # a night named twice is run once
     for night in nights:
         archive.night_dir(night)
@@ -314,6 +328,6 @@ def run_nights(archive: Archive, nights: list[str], *, stages: list[type[Stage]]
         if verify:
             scope.enter_context(prov.rehashing())
         with ThreadPoolExecutor(max_workers=max(1, min(parallel_nights, len(nights)))) as pool:
-            futures = [pool.submit(_run_one, archive, n, chosen, configs, force, executor,
+            futures = [pool.submit(_run_one, archive, n, stages, configs, force, executor,
                                    progress) for n in nights]
             return [f.result() for f in futures]

@@ -406,3 +406,48 @@ DIFFERENCE_PAIRS_FINAL = register(ArtifactType(
 
 __all__ += ["CALIBRATIONS_FINAL", "STAR_MATCHES_FINAL", "CANDIDATES_FINAL",
             "DIFFERENCE_PAIRS_FINAL"]
+
+# --- the focal length from a night's calibrated frames (issue 17; paper Sec. 3.2, eq. 1-3) ---
+# The `focal` stage (on demand: `skyrange run NIGHT --stage focal`) writes one row per station
+# of the manifest in `focal_stations`: status "ok" with the three estimates (the star pairs'
+# l / tan(theta) of eq. 1, the same pairs solved for a pinhole camera, the joint least squares
+# of one f and one R per frame), "no_frames" (no calibrated frame with enough used stars) or
+# "failed" (the joint fit refused its stars), with the reason; and a Fig. 3-like PNG per station
+# estimated. `manifest_changes` records every change a command made to night.toml (`skyrange
+# calibrate focal --night N --write-manifest`): one row per key changed, changes numbered in
+# order, with the output the new value came from.
+
+FOCAL_STATIONS = register(ArtifactType(
+    "focal_stations", "parquet", ("night",), "{night}/focal/stations.parquet",
+    "per station: the focal length from the star pairs of its calibrated frames (eq. 1-3, "
+    "median, mean, std, clipped mean), the pinhole pairs, the joint least squares (f +/- "
+    "sigma, frame scatter, rms), the manifest's and the calibrations' focal_px; or why none",
+    schema=_schema(
+        ("station", s), ("status", s), ("reason", s, True), ("frames", i32),
+        ("manifest_px", f64), ("calibrations_px", f64), ("truth_px", f64), ("pairs", i64),
+        ("pairs_median_px", f64), ("pairs_mean_px", f64), ("pairs_std_px", f64),
+        ("pairs_robust_px", f64), ("pinhole_median_px", f64), ("pinhole_mean_px", f64),
+        ("pinhole_std_px", f64), ("pinhole_robust_px", f64), ("joint_focal_px", f64),
+        ("joint_sigma_px", f64), ("joint_frame_scatter_px", f64), ("joint_rms_px", f64),
+        ("joint_stars", i64), ("joint_rejected", i64),
+    ),
+    sort_by=("station",)))
+
+FOCAL_FIGURE = register(ArtifactType(
+    "focal_figure", "binary", ("night", "station", "ext"),
+    "{night}/focal/figures/{station}.{ext}",
+    "a station's pair focal lengths and their median, the single-frame and joint least-squares "
+    "values (like the paper's Fig. 3), PNG"))
+
+MANIFEST_CHANGES = register(ArtifactType(
+    "manifest_changes", "parquet", ("night",), "{night}/manifest_changes.parquet",
+    "every change a command made to night.toml: change number, time, command, key, old and new "
+    "value (TOML), the output the new value came from and its sha256",
+    schema=_schema(
+        ("change_seq", i64), ("changed_utc", UTC_TS), ("command", s), ("key", s),
+        ("station", s, True), ("old_value", s, True), ("new_value", s, True),
+        ("source", s, True), ("source_sha256", s, True),
+    ),
+    sort_by=("change_seq", "key")))
+
+__all__ += ["FOCAL_STATIONS", "FOCAL_FIGURE", "MANIFEST_CHANGES"]

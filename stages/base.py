@@ -141,8 +141,8 @@ class Stage:
 
     ``name`` (slug, also the stage's folder in a night), ``version`` (bump it when outputs
     change for the same inputs), ``inputs`` and ``outputs`` (name -> :class:`Connection`),
-    ``Config`` (a frozen dataclass whose fields use :func:`param`), and ``needs_stereo``
-    when it works on stereo pairs.
+    ``Config`` (a frozen dataclass whose fields use :func:`param`), ``needs_stereo`` when it
+    works on stereo pairs and ``on_demand`` when a night's run does not start it.
     """
 
     name: ClassVar[str]
@@ -154,6 +154,10 @@ class Stage:
     #: night of one station the runner does not run it (:class:`CannotRun` naming the station
     #: there is), and the night goes on with the stages of one station.
     needs_stereo: ClassVar[bool] = False
+    #: Run only when asked for (``skyrange run NIGHT --stage NAME``): a night's run leaves
+    #: it out until it has run on that night, then keeps it current like the others. For work
+    #: a night does not need every time (the focal calibration, made once per camera).
+    on_demand: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kw: Any) -> None:
         super().__init_subclass__(**kw)
@@ -188,8 +192,9 @@ class Stage:
                     raise StageDeclarationError(
                         f"{where}: {kind}[{key!r}]: needs_producer is for an optional input "
                         "(a required one always needs its producer)")
-        if not isinstance(cls.needs_stereo, bool):
-            raise StageDeclarationError(f"{where}: needs_stereo must be True or False")
+        for flag in ("needs_stereo", "on_demand"):
+            if not isinstance(getattr(cls, flag), bool):
+                raise StageDeclarationError(f"{where}: {flag} must be True or False")
         both = set(cls.inputs) & set(cls.outputs)
         if both:
             raise StageDeclarationError(f"{where}: connection names used twice: {sorted(both)}")

@@ -11,8 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from stages.catalog import CatalogError, estimate_focal, pair_focal_lengths, read_star_table
-from stages.catalog.focal import DEFAULT_SIDE, plot_focal_pairs, sigma_clipped_mean
+from stages.catalog import CatalogError
+from stages.focal import (
+    DEFAULT_SIDE,
+    estimate_focal,
+    pair_focal_lengths,
+    plot_focal_pairs,
+    read_star_table,
+    sigma_clipped_mean,
+)
 
 TABLE1 = "paper_table1_reference_stars.csv"
 #: Paper Sec. 3.2: right (Marisel) median, mean, std of the pair values; left (Feleacu) median.

@@ -2,8 +2,9 @@
 
 Unit tests on synthetic star sets (exact pinhole projections), then the whole chain on a
 simulated night whose frames and manifest carry a focal length 0.1 % off the truth:
-catalog -> calibrate -> ``skyrange calibrate focal --night`` must land within 0.01 % of the
-simulator's truth (truth/frames.parquet focal_px).
+catalog -> calibrate -> ``skyrange calibrate focal --night`` (read and print) must land within
+0.01 % of the simulator's truth (truth/frames.parquet focal_px). The ``focal`` stage and
+``--write-manifest`` are tests/test_focal_stage.py's.
 """
 
 from __future__ import annotations
@@ -19,11 +20,11 @@ import pytest
 from astropy.time import Time
 
 from geometry import rotation_look_at
-from pipelines.commands import catalog as catalog_commands
+from pipelines.commands import focal as focal_commands
 from pipelines.runner import run_stage
 from schemas import Archive, read_raw_frame, read_table, write_manifest, write_raw_frame
 from stages.catalog import CatalogStage
-from stages.catalog.focal_frames import (
+from stages.focal import (
     FrameStars,
     joint_focal_fit,
     paper_pair_focals,
@@ -161,7 +162,7 @@ def off_focal_night(src: Archive, night: str, dest, scale: float = OFF) -> Archi
 def run_cli(archive: Archive, *argv: str) -> int:
     parser = argparse.ArgumentParser(prog="skyrange")
     parser.add_argument("--archive")
-    catalog_commands.register(parser.add_subparsers(dest="command"))
+    focal_commands.register(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["--archive", str(archive.root), *argv])
     return args.func(args)
 
@@ -202,40 +203,37 @@ def check_night_report(out: dict, truth: pd.Series, tol: float = 1e-4) -> None:
         assert j["frames"] == e["frames"] >= 8 and j["rejected"] <= 0.05 * j["stars"]
 
 
+def night_files(archive: Archive, night: str) -> dict[str, int]:
+    return {p.relative_to(archive.root).as_posix(): p.stat().st_mtime_ns
+            for p in archive.night_dir(night).rglob("*") if p.is_file()}
+
+
 def test_night_mode_lands_within_a_hundredth_of_a_percent_of_the_truth(off_night, capsys):
     archive, night = off_night
     assert run_cli(archive, "calibrate", "focal", "--night", night, "--json") == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["night"] == night and out["manifest_updated"] == {}
+    assert out["night"] == night
     with capsys.disabled():
         check_night_report(out, truth_focal(archive, night))
-    for st, e in out["stations"].items():
-        png = archive.night_dir(night) / "focal_calibration" / f"focal_{st}.png"
-        assert e["plot"] == str(png) and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    saved = json.loads((archive.night_dir(night) / "focal_calibration" / "focal.json")
-                       .read_text())
-    assert saved["stations"].keys() == out["stations"].keys()
 
 
-def test_write_manifest_sets_the_joint_value_and_the_calibrate_stage_reruns(
-        off_night, tmp_path, capsys):
-    src, night = off_night
-    archive = Archive(tmp_path / "archive")
-    shutil.copytree(src.night_dir(night), archive.night_dir(night))
-    before = archive.manifest(night)
-    assert run_cli(archive, "calibrate", "focal", "--night", night, "--station", "marisel",
-                   "--write-manifest", "--plot", str(tmp_path / "m.png")) == 0
+def test_night_mode_only_reads_and_prints(off_night, capsys):
+    archive, night = off_night
+    before = night_files(archive, night)
+    assert run_cli(archive, "calibrate", "focal", "--night", night) == 0
     text = capsys.readouterr().out
-    after = archive.manifest(night)
-    truth = truth_focal(archive, night)
-    new = after.station("marisel").camera.focal_px
-    assert abs(new / truth["marisel"] - 1) < 1e-4 and round(new, 2) == new
-    assert after.station("feleacu") == before.station("feleacu")
-    assert dataclasses.replace(after, stations=before.stations) == before
-    assert f"marisel camera focal_px {before.station('marisel').camera.focal_px:,.2f} -> " \
-           f"{new:,.2f} px" in text
-    assert "feleacu" not in text and (tmp_path / "m.png").exists()
-    assert run_stage(CalibrateStage(), archive, night).status == "ran"
+    assert "joint least squares" in text and "--stage focal" in text
+    assert night_files(archive, night) == before
+
+
+def test_night_mode_plot_writes_one_png_per_station_where_asked(off_night, tmp_path, capsys):
+    archive, night = off_night
+    assert run_cli(archive, "calibrate", "focal", "--night", night, "--json", "--plot",
+                   f"{tmp_path}/") == 0
+    out = json.loads(capsys.readouterr().out)
+    for st, e in out["stations"].items():
+        png = tmp_path / f"focal_{st}.png"
+        assert e["plot"] == str(png) and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_night_mode_bad_input_names_the_problem(off_night, tmp_path, capsys, testdata):
@@ -247,6 +245,9 @@ def test_night_mode_bad_input_names_the_problem(off_night, tmp_path, capsys, tes
     table = str(testdata / "paper_table1_reference_stars.csv")
     assert run_cli(archive, "calibrate", "focal", table, "--write-manifest") == 2
     assert "need --night" in capsys.readouterr().err
+    assert run_cli(archive, "calibrate", "focal", "--night", night, "--write-manifest",
+                   "--plot", str(tmp_path / "x.png")) == 2
+    assert "--plot is for the read-only mode" in capsys.readouterr().err
     empty = Archive(tmp_path / "empty")
     shutil.copytree(archive.night_dir(night), empty.night_dir(night),
                     ignore=shutil.ignore_patterns("calibrate"))

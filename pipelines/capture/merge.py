@@ -197,7 +197,8 @@ def _classify(rel: str, manifest: NightManifest) -> str:
         return "original"
     named = {f for f in (manifest.tle_file, manifest.catalog_file) if f}
     if rel in named or parts[0] == "catalog_cache" or (
-            len(parts) == 1 and rel not in ("merge_log.parquet", "run.log")):
+            len(parts) == 1 and rel not in ("merge_log.parquet", "manifest_changes.parquet",
+                                            "run.log")):
         return "data"
     return "skip"
 

@@ -9,7 +9,7 @@ import io
 import numpy as np
 import pandas as pd
 
-__all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure"]
+__all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure", "focal_section"]
 
 
 def _png(fig) -> str:
@@ -83,6 +83,20 @@ def cutout_figure(title: str, left: np.ndarray, right: np.ndarray, pl, pr) -> st
     return _png(fig)
 
 
+def focal_section(stations: pd.DataFrame, figures: list[tuple[str, bytes]]) -> str:
+    """The focal stage's results (paper Sec. 3.2, eq. 1-3): per station the manifest's focal
+    length, the star pairs' median, the joint least squares with its 1-sigma, and its figure
+    (PNG bytes, by station)."""
+    show = stations[["station", "status", "frames", "manifest_px", "pairs_median_px",
+                     "pinhole_median_px", "joint_focal_px", "joint_sigma_px", "reason"]]
+    parts = ["<h2>Focal length from the calibrated frames (Sec. 3.2, eq. 1-3)</h2>",
+             _table(show.fillna({"reason": ""}), "{:.2f}")]
+    for station, png in figures:
+        src = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+        parts.append(f"<div><img alt='focal {html.escape(station)}' src='{src}'></div>")
+    return "\n".join(parts)
+
+
 def _table(df: pd.DataFrame, floatfmt: str = "{:.2f}") -> str:
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
     body = []
@@ -101,12 +115,13 @@ def _table(df: pd.DataFrame, floatfmt: str = "{:.2f}") -> str:
 def render_report(night: str, objects: pd.DataFrame, frames: pd.DataFrame,
                   pair_status: pd.DataFrame, plots: list[tuple[str, str]],
                   calibration_png: str | None, cutouts: list[str], n_false: int, *,
-                  predicted: bool = True) -> str:
+                  predicted: bool = True, focal_html: str | None = None) -> str:
     """The whole report as one HTML string (deterministic: same inputs, same bytes).
 
     ``predicted``: whether the night has predictions. Without them (no element sets) the
     report says so, shows no range comparison, and calls the detections unidentified rather
-    than false (there was nothing to identify them with).
+    than false (there was nothing to identify them with). ``focal_html``: the focal stage's
+    section (:func:`focal_section`), after the calibration quality, when it has run.
     """
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>skyrange night "
              f"{html.escape(night)}</title><style>body{{font-family:sans-serif;margin:2em}}"
@@ -145,6 +160,8 @@ def render_report(night: str, objects: pd.DataFrame, frames: pd.DataFrame,
     if calibration_png:
         parts.append("<h2>Calibration quality through the night</h2>")
         parts.append(f"<img src='{calibration_png}'>")
+    if focal_html:
+        parts.append(focal_html)
     parts.append("<h2>What failed, and why</h2>")
     bad = pair_status[pair_status.status != "ok"]
     if bad.empty:

@@ -11,7 +11,7 @@ import pandas as pd
 from schemas import get_artifact
 
 from ..base import Connection, Stage, param, register_stage
-from .html import calibration_plot, cutout_figure, range_plot, render_report
+from .html import calibration_plot, cutout_figure, focal_section, range_plot, render_report
 from .tables import false_detections, frame_table, object_table
 from .timing import night_timing_warnings, with_timing_warnings
 
@@ -45,6 +45,11 @@ class ReportStage(Stage):
         "frames": Connection("raw_frame", "cutouts of example detections; the headers' "
                                           "time source and uncertainty (timing warning)",
                              optional=True),
+        "focal": Connection("focal_stations", "each camera's focal length from the night's "
+                                              "calibrated frames, when the focal stage (on "
+                                              "demand) has run", optional=True),
+        "focal_figures": Connection("focal_figure", "its figures (Fig. 3-like)",
+                                    optional=True),
     }
     outputs = {
         "objects": Connection("report_objects", "Table 2"),
@@ -91,7 +96,8 @@ class ReportStage(Stage):
         cutouts = [by_unit[u]["png"] for u in sorted(by_unit) if u.startswith("cutout-")]
         cal_png = by_unit["calibration"]["png"] if "calibration" in by_unit else None
         page = render_report(io.night, t.objects, t.frames, t.status, plots, cal_png,
-                             cutouts, false_detections(t.frames), predicted=t.predicted)
+                             cutouts, false_detections(t.frames), predicted=t.predicted,
+                             focal_html=_focal_section(io))
         io.write("html", self._timing_warned(io, page, t.detections))
 
     def _timing_warned(self, io, page: str, detections: pd.DataFrame) -> str:
@@ -167,6 +173,15 @@ def _tables(io) -> _Tables:
                 _CACHE.pop(next(iter(_CACHE)))
             _CACHE[key] = tables
     return tables
+
+
+def _focal_section(io) -> str | None:
+    """The focal stage's table and figures as a report section; None if it has not run."""
+    refs = io.refs("focal")
+    if not refs:
+        return None
+    figures = [(ref["station"], io.read(ref)) for ref in io.refs("focal_figures")]
+    return focal_section(io.read(refs[0]).to_pandas(), figures)
 
 
 def _calibration(io) -> pd.DataFrame | None:
