@@ -10,6 +10,7 @@ from test_catalog_importers import TYCHO2_LINES
 
 from pipelines.commands import catalog as catalog_commands
 
+
 def run(*argv: str) -> int:
     parser = argparse.ArgumentParser(prog="skyrange")
     catalog_commands.register(parser.add_subparsers(dest="command"))
