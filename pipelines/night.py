@@ -193,9 +193,6 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     """
     producers = _producers()
     names = {cls.name for cls in stages}
-    # an on-demand stage that has not run on the night made nothing that could be stale
-    absent = {name for name, cls in STAGES.items() if cls.on_demand and name not in names
-              and not archive.provenance_path(night, name).is_file()}
     done: dict[str, RunResult] = {}
 
     def not_run(name: str | None) -> RunResult | None:
@@ -217,12 +214,15 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     def run(cls: type[Stage], **hooks) -> RunResult:
         # stages of this run, run (or found current) before this one: no need to check them
         upstream = {producers.get(c.artifact) for c in cls.inputs.values()} - {None, cls.name}
+        # an on-demand stage that has not run on the night made nothing that could be stale
+        checked = all(STAGES[n].on_demand and not archive.provenance_path(night, n).is_file()
+                      for n in upstream - names)
         without = sorted({c.artifact for c in cls.inputs.values()
                           if c.optional and not_run(producers.get(c.artifact)) is not None})
         try:
             result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
                                executor=executor, progress=progress,
-                               upstream_checked=upstream <= names | absent, **hooks)
+                               upstream_checked=checked, **hooks)
         except CannotRun as exc:
             log.info("%s %s: not run: %s", night, cls.name, exc)
             return RunResult(cls.name, night, NOT_RUN, reason=str(exc))

@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from schemas import Archive, read_table
@@ -255,7 +255,7 @@ def _apply_night(args: argparse.Namespace) -> int:
     log = archive.path("manifest_changes", night=night)
     if args.json:
         print(json.dumps({"night": night, "focal_stage": result.status, "change_seq": seq,
-                          "changes": [c.__dict__ for c in changes],
+                          "changes": [asdict(c) for c in changes],
                           "recorded": str(log) if seq is not None else None}))
         return 0
     print(f"night {night}: focal stage {result.status} "

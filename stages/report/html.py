@@ -90,7 +90,7 @@ def focal_section(stations: pd.DataFrame, figures: list[tuple[str, bytes]]) -> s
     show = stations[["station", "status", "frames", "manifest_px", "pairs_median_px",
                      "pinhole_median_px", "joint_focal_px", "joint_sigma_px", "reason"]]
     parts = ["<h2>Focal length from the calibrated frames (Sec. 3.2, eq. 1-3)</h2>",
-             _table(show.fillna({"reason": ""}), "{:.2f}")]
+             _table(show, "{:.2f}")]
     for station, png in figures:
         src = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
         parts.append(f"<div><img alt='focal {html.escape(station)}' src='{src}'></div>")
