@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-__all__ = ["ContractError", "SchemaError", "FrameError", "ManifestError", "IdError"]
+import os
+
+__all__ = ["ContractError", "SchemaError", "FrameError", "ManifestError", "IdError", "CatalogError"]
 
 
 class ContractError(ValueError):
@@ -40,3 +42,25 @@ class ManifestError(ContractError):
 
 class IdError(ContractError):
     """An id (night, station, frame, region, ...) is not a safe slug."""
+
+
+class CatalogError(ContractError):
+    """A star table or catalog file is missing, unreadable or holds bad data.
+
+    A :class:`schemas.errors.ContractError`, hence a ``ValueError``: the ``skyrange`` CLI
+    reports it as an error, not a crash.
+
+    The message reads ``"<file>: <problem>"``, e.g. ``"stars.csv: missing column 'dec_s'"``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file at fault.
+    problem : str
+        What is wrong, naming the column (and line) where there is one.
+    """
+
+    def __init__(self, path: str | os.PathLike, problem: str):
+        self.path = os.fspath(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")

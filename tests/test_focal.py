@@ -11,8 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from stages.catalog import CatalogError
-from stages.focal import (
+from algorithms.focal import (
     DEFAULT_SIDE,
     estimate_focal,
     pair_focal_lengths,
@@ -20,6 +19,7 @@ from stages.focal import (
     read_star_table,
     sigma_clipped_mean,
 )
+from stages.catalog import CatalogError
 
 TABLE1 = "paper_table1_reference_stars.csv"
 #: Paper Sec. 3.2: right (Marisel) median, mean, std of the pair values; left (Feleacu) median.

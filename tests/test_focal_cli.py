@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from algorithms.focal import estimate_focal, read_star_table
 from pipelines.commands import focal as focal_commands
-from stages.focal import estimate_focal, read_star_table
 
 TABLE1 = "paper_table1_reference_stars.csv"
 

@@ -19,18 +19,18 @@ import pandas as pd
 import pytest
 from astropy.time import Time
 
-from geometry import rotation_look_at
-from pipelines.commands import focal as focal_commands
-from pipelines.runner import run_stage
-from schemas import Archive, read_raw_frame, read_table, write_manifest, write_raw_frame
-from stages.catalog import CatalogStage
-from stages.focal import (
+from algorithms.focal import (
     FrameStars,
     joint_focal_fit,
     paper_pair_focals,
     pinhole_pair_focals,
     refine_focal_from_frames,
 )
+from geometry import rotation_look_at
+from pipelines.commands import focal as focal_commands
+from pipelines.runner import run_stage
+from schemas import Archive, read_raw_frame, read_table, write_manifest, write_raw_frame
+from stages.catalog import CatalogStage
 from stages.starmatch import CalibrateStage
 
 F_TRUE = 79_800.0

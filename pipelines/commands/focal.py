@@ -19,17 +19,14 @@ import math
 from dataclasses import asdict, replace
 from pathlib import Path
 
+from algorithms.focal import estimate_focal, plot_focal_pairs, plot_station_focal, read_star_table
 from schemas import Archive, read_table
 from stages.focal import (
     FocalStage,
     NoEstimate,
-    estimate_focal,
     figure_title,
     manifest_observers,
     night_focal,
-    plot_focal_pairs,
-    plot_station_focal,
-    read_star_table,
     truth_focal,
 )
 

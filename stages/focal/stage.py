@@ -20,12 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from algorithms.focal import (
+    StationFocal,
+    frame_star_sets,
+    refine_focal_from_frames,
+    station_focal_png,
+)
 from geometry import Station
 
 from ..base import Connection, Stage, param, register_stage
-from .figures import station_focal_png
-from .frames import frame_star_sets
-from .joint import StationFocal, refine_focal_from_frames
 
 __all__ = ["FocalConfig", "FocalStage", "NoEstimate", "figure_title", "manifest_observers",
            "night_focal", "stations_table", "truth_focal"]

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry import rotation_from_vector
+
 from .frames import FrameStars
 from .pairs import FocalEstimate, paper_pair_focals, pinhole_pair_focals, summarise
 
@@ -74,15 +76,6 @@ class JointFocal:
                 "stars": self.stars, "rejected": self.rejected, "frames": self.frames}
 
 
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    t = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if t < 1e-15:
-        return np.eye(3) + K
-    K /= t
-    return np.eye(3) + np.sin(t) * K + (1.0 - np.cos(t)) * K @ K
-
-
 def _frame_system(R, u, xy, f, xc, yc):
     """Residuals (2n,), rotation Jacobian (2n, 3) and focal Jacobian (2n,) of one frame."""
     c = u @ R.T
@@ -116,7 +109,7 @@ def _solve(frames, keep, f0, iterations):
         df = -t / S
         f += df
         for n, (Ainv_b, Ainv_g) in enumerate(parts):
-            Rs[n] = _rodrigues(-(Ainv_g + Ainv_b * df)) @ Rs[n]
+            Rs[n] = rotation_from_vector(-(Ainv_g + Ainv_b * df)) @ Rs[n]
         if abs(df) < 1e-9 * f:
             break
     ssr, nobs = 0.0, 0

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from stages.catalog.errors import CatalogError
+from schemas.errors import CatalogError
 
 __all__ = ["DEFAULT_SIDE", "StarSet", "read_star_table"]
 
