@@ -406,3 +406,34 @@ DIFFERENCE_PAIRS_FINAL = register(ArtifactType(
 
 __all__ += ["CALIBRATIONS_FINAL", "STAR_MATCHES_FINAL", "CANDIDATES_FINAL",
             "DIFFERENCE_PAIRS_FINAL"]
+
+# --- the night's plan (issue 20; `skyrange plan`, pipelines/plan) ---
+# Written by the plan command, outside the pipeline, beside the regions and schedule it puts in
+# night.toml; the report shows them when they exist.
+
+PLAN_WINDOWS = register(ArtifactType(
+    "plan_windows", "parquet", ("night",), "{night}/plan/windows.parquet",
+    "per planned visit and object caught: region, start and end, lowest elevation at both "
+    "stations, highest Sun elevation, nearest Moon, sunlit fraction, mean ranges, estimated "
+    "magnitude and brightness class",
+    schema=_schema(
+        ("visit", i32), ("object_id", s), ("name", s), ("class", s), ("region", s),
+        ("start_utc", s), ("end_utc", s), ("duration_s", f64), ("frames", i32),
+        ("elevation_left_deg", f64), ("elevation_right_deg", f64),
+        ("sun_elevation_deg", f64), ("moon_deg", f64), ("sunlit", f64),
+        ("range_left_km", f64), ("range_right_km", f64), ("magnitude", f64),
+        ("brightness", s),
+    ),
+    sort_by=("visit", "start_utc", "object_id")))
+
+PLAN_CHART = register(ArtifactType(
+    "plan_chart", "binary", ("night", "ext"), "{night}/plan/sky_chart.{ext}",
+    "the plan's sky chart (alt-az from the left station: elevation limits, fields, tracks)"))
+
+PLAN_RECORD = register(ArtifactType(
+    "plan_record", "text", ("night",), "{night}/plan/plan.json",
+    "what the plan command did: its inputs (element-set file and sha256, targets, times, "
+    "conditions), every strategy's score, the regions and schedule it wrote and what they "
+    "replaced"))
+
+__all__ += ["PLAN_WINDOWS", "PLAN_CHART", "PLAN_RECORD"]
