@@ -233,10 +233,11 @@ def test_plan_from_an_empty_folder_writes_night_toml_and_says_what_changed(paper
 
 def _loop(paper_tles, tmp_path, end: str, max_pairs: int | None):
     from pipelines.night import run_nights
+    from pipelines.plan import sky_chart_png
     from pipelines.plan.rehearse import plan_scenario
     from pipelines.simulate import get_scenario, simulate_night
     from pipelines.simulate.elements import tle_text
-    from schemas import Archive, read_table
+    from schemas import Archive, read_table, write_artifact
 
     base = get_scenario("small")
     sts = _stations(base.width_px, base.height_px, base.focal_scale)
@@ -250,10 +251,16 @@ def _loop(paper_tles, tmp_path, end: str, max_pairs: int | None):
     scenario = plan_scenario(plan.windows, base).with_(max_pairs=max_pairs)
     archive = Archive(tmp_path / "archive")
     simulate_night(archive, scenario, tle_path=tle, workers=1)
-    (report,) = run_nights(archive, [scenario.night])
+    night = scenario.night
+    write_artifact("plan_windows", plan.windows, archive.path("plan_windows", night=night))
+    write_artifact("plan_chart", sky_chart_png(plan.tracks, plan.schedule, plan.region_ids,
+                                               cond, "plan"),
+                   archive.path("plan_chart", night=night, ext="png"))
+    (report,) = run_nights(archive, [night])
     assert report.error is None
-    seen = read_table("report_objects", archive.path("report_objects", night=scenario.night))
-    return plan.windows, seen.to_pandas()
+    seen = read_table("report_objects", archive.path("report_objects", night=night))
+    page = archive.path("report_html", night=night).read_text()
+    return plan.windows, seen.to_pandas(), page
 
 
 def _detected_in_window(windows, seen, cadence_s):
@@ -268,8 +275,10 @@ def _detected_in_window(windows, seen, cadence_s):
 
 
 def test_a_planned_window_simulated_and_run_is_detected_in_it(paper_tles, tmp_path):
-    windows, seen = _loop(paper_tles, tmp_path, "2012-10-22T22:22:00", max_pairs=6)
+    windows, seen, page = _loop(paper_tles, tmp_path, "2012-10-22T22:22:00", max_pairs=6)
     assert len(windows) == 1
+    plan_section = page[page.index("Plan of the night"):]
+    assert windows.name.iloc[0] in plan_section and "data:image/png;base64," in plan_section
     first = windows.iloc[:1]
     row = seen[seen.name == first.name.iloc[0]].iloc[0]
     assert row.frames_detected >= 5
@@ -279,7 +288,7 @@ def test_a_planned_window_simulated_and_run_is_detected_in_it(paper_tles, tmp_pa
 @pytest.mark.slow
 def test_a_plan_simulated_and_run_detects_every_planned_object_in_its_window(paper_tles,
                                                                            tmp_path):
-    windows, seen = _loop(paper_tles, tmp_path, "2012-10-22T22:24:00", max_pairs=None)
+    windows, seen, _ = _loop(paper_tles, tmp_path, "2012-10-22T22:24:00", max_pairs=None)
     assert len(windows) >= 2
     _detected_in_window(windows, seen, 8.0)
     assert math.isfinite(seen.mean_measured_range_km.mean())

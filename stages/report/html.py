@@ -9,7 +9,7 @@ import io
 import numpy as np
 import pandas as pd
 
-__all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure"]
+__all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure", "table_html"]
 
 
 def _png(fig) -> str:
@@ -81,6 +81,11 @@ def cutout_figure(title: str, left: np.ndarray, right: np.ndarray, pl, pr) -> st
     fig.suptitle(title, fontsize=8)
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.8, wspace=0.06)
     return _png(fig)
+
+
+def table_html(df: pd.DataFrame, floatfmt: str = "{:.2f}") -> str:
+    """A DataFrame as an HTML table (floats with ``floatfmt``, NaN and None empty)."""
+    return _table(df, floatfmt)
 
 
 def _table(df: pd.DataFrame, floatfmt: str = "{:.2f}") -> str:

@@ -12,6 +12,7 @@ from schemas import get_artifact
 
 from ..base import Connection, Stage, param, register_stage
 from .html import calibration_plot, cutout_figure, range_plot, render_report
+from .plan import with_plan
 from .tables import false_detections, frame_table, object_table
 from .timing import night_timing_warnings, with_timing_warnings
 
@@ -45,6 +46,10 @@ class ReportStage(Stage):
         "frames": Connection("raw_frame", "cutouts of example detections; the headers' "
                                           "time source and uncertainty (timing warning)",
                              optional=True),
+        "plan_windows": Connection("plan_windows", "the night's plan (skyrange plan): shown "
+                                   "when present", prerequisite=True, optional=True),
+        "plan_chart": Connection("plan_chart", "the plan's sky chart: shown when present",
+                                 prerequisite=True, optional=True),
     }
     outputs = {
         "objects": Connection("report_objects", "Table 2"),
@@ -92,7 +97,14 @@ class ReportStage(Stage):
         cal_png = by_unit["calibration"]["png"] if "calibration" in by_unit else None
         page = render_report(io.night, t.objects, t.frames, t.status, plots, cal_png,
                              cutouts, false_detections(t.frames), predicted=t.predicted)
-        io.write("html", self._timing_warned(io, page, t.detections))
+        io.write("html", with_plan(self._timing_warned(io, page, t.detections),
+                                   *self._plan(io)))
+
+    def _plan(self, io) -> tuple[pd.DataFrame | None, bytes | None]:
+        """The night's plan windows and sky chart, when ``skyrange plan`` made them."""
+        windows, charts = io.refs("plan_windows"), io.refs("plan_chart", ext="png")
+        return (io.read(windows[0]).to_pandas() if windows else None,
+                io.read(charts[0]) if charts else None)
 
     def _timing_warned(self, io, page: str, detections: pd.DataFrame) -> str:
         """The page with a warning under its title for each station whose clock is too coarse
