@@ -9,7 +9,8 @@ import io
 import numpy as np
 import pandas as pd
 
-__all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure", "focal_section"]
+__all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure", "focal_section",
+           "table_html"]
 
 
 def _png(fig) -> str:
@@ -95,6 +96,11 @@ def focal_section(stations: pd.DataFrame, figures: list[tuple[str, bytes]]) -> s
         src = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
         parts.append(f"<div><img alt='focal {html.escape(station)}' src='{src}'></div>")
     return "\n".join(parts)
+
+
+def table_html(df: pd.DataFrame, floatfmt: str = "{:.2f}") -> str:
+    """A DataFrame as an HTML table (floats with ``floatfmt``, NaN and None empty)."""
+    return _table(df, floatfmt)
 
 
 def _table(df: pd.DataFrame, floatfmt: str = "{:.2f}") -> str:
