@@ -1,57 +1,22 @@
-"""NMEA 0183: a resynchronising line reader and parsers for RMC, GGA, GNS and ZDA. Pure: bytes
-in, values out.
-
-A sentence is ``$<talker><type>,<fields>*<checksum>\\r\\n``; the checksum is the XOR of the
-characters between ``$`` and ``*``, as two hex digits. Talkers GP (GPS), GL (GLONASS), GN
-(combined), GA (Galileo), GB/BD (BeiDou), GQ/QZ (QZSS), GI (NavIC) and IN (integrated
-navigation, e.g. Humminbird) are accepted. Proprietary sentences (``$P`` and a maker's code:
-``$PUBX``, ``$PMTK``, ``$PSRFEPE``, ``$PSTM``, ``$PTNL``, ...) are recognised by their framing and
-checksum and ignored. Anything that is not printable ASCII between ``$`` and the checksum makes
-the line invalid (:class:`NmeaError`), never another exception: a u-blox receiver mixes binary
-UBX messages into the stream.
-
-The time in a sentence is the time of the *previous* PPS edge (the receiver computes its fix at
-the edge and prints it afterwards, tens to hundreds of ms late): see :mod:`.gps`.
-"""
+"""The sentences NMEA 0183 parsing interprets (RMC, GGA, GNS, ZDA; a proprietary one is only
+recognised) and the syntax and ranges of their fields: each field is checked, and a bad one
+raises :class:`NmeaError` saying which."""
 
 from __future__ import annotations
 
 import calendar
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-__all__ = ["NmeaError", "checksum", "sentence", "parse", "Rmc", "Gga", "Gns", "Zda",
-           "Proprietary", "LineReader", "RawLine", "TALKERS"]
-
-TALKERS = ("GP", "GL", "GN", "GA", "GB", "BD", "GQ", "QZ", "GI", "IN")
-MAX_LINE = 96  # the standard says 82 characters; receivers sometimes exceed it a little
+__all__ = ["NmeaError", "Rmc", "Gga", "Gns", "Zda", "Proprietary", "PARSERS", "YEARS",
+           "ALT_RANGE_M", "GEOID_SEP_RANGE_M", "HDOP_MAX", "SPEED_MAX_KN", "QUALITY_MAX",
+           "SATS_MAX"]
 
 
 class NmeaError(ValueError):
     """A line that is not a valid sentence (the message says why)."""
 
-
-def checksum(body: str) -> int:
-    """XOR of the characters of ``body`` (what lies between ``$`` and ``*``).
-
-    Raises
-    ------
-    NmeaError
-        ``body`` holds a character that is not printable ASCII (a sentence has none).
-    """
-    value = 0
-    for ch in body:
-        code = ord(ch)
-        if not 32 <= code < 127:
-            raise NmeaError(f"not printable ASCII in the sentence: {ch!r}")
-        value ^= code
-    return value
-
-
-def sentence(body: str) -> bytes:
-    """``body`` framed as a sentence: ``$body*HH\\r\\n`` (what a receiver sends)."""
-    return f"${body}*{checksum(body):02X}\r\n".encode("ascii")
 
 
 @dataclass(frozen=True)
@@ -345,100 +310,5 @@ def _gns(talker: str, f: list[str]) -> Gns:
                _float(f[9], "geoid separation", signed=True, limits=GEOID_SEP_RANGE_M))
 
 
-_PARSERS = {"RMC": _rmc, "GGA": _gga, "GNS": _gns, "ZDA": _zda}
-
-
-def parse(line: str | bytes, *,
-          require_checksum: bool = True) -> Rmc | Gga | Gns | Zda | Proprietary | None:
-    """Parse one sentence. Returns None for a valid sentence of another type (GSV, VTG, ...),
-    a :class:`Proprietary` for a valid ``$P...`` sentence.
-
-    Raises
-    ------
-    NmeaError
-        Not a sentence, bytes that are not printable ASCII, a wrong or missing checksum, an
-        unknown talker, or a malformed field. Never any other exception, whatever the input.
-    """
-    if not isinstance(line, (str, bytes, bytearray)):
-        raise NmeaError(f"a sentence is text or bytes, not {type(line).__name__}")
-    if isinstance(line, (bytes, bytearray)):
-        try:
-            line = bytes(line).decode("ascii")
-        except UnicodeDecodeError:
-            raise NmeaError("not ASCII") from None
-    line = line.strip("\r\n")
-    if not line.startswith("$"):
-        raise NmeaError(f"does not start with '$': {line[:20]!r}")
-    body, star, tail = line[1:].partition("*")
-    if not all(32 <= ord(c) < 127 for c in body):
-        raise NmeaError("characters that are not printable ASCII in the sentence")
-    if star:
-        if len(tail) != 2 or not all(c in "0123456789ABCDEFabcdef" for c in tail):
-            raise NmeaError(f"checksum must be two hex digits, got {tail!r}")
-        try:
-            given = int(tail, 16)
-        except ValueError:
-            raise NmeaError(f"checksum is not hex: {tail!r}") from None
-        if given != checksum(body):
-            raise NmeaError(f"bad checksum: {tail} given, {checksum(body):02X} computed")
-    elif require_checksum:
-        raise NmeaError("no checksum")
-    address, _, rest = body.partition(",")
-    if address.startswith("P") and 4 <= len(address) <= 24 and address.isalnum() \
-            and address[:4].isalpha() and address[:4].isupper():
-        return Proprietary(address)
-    if len(address) != 5 or not address.isalpha() or not address.isupper():
-        raise NmeaError(f"address must be 5 capitals (talker + type), got {address!r}")
-    talker, kind = address[:2], address[2:]
-    if talker not in TALKERS:
-        if kind in _PARSERS:
-            raise NmeaError(f"unknown talker {talker!r}")
-        return None
-    parser = _PARSERS.get(kind)
-    return parser(talker, rest.split(",")) if parser else None
-
-
-@dataclass(frozen=True)
-class RawLine:
-    text: str
-    t_host: float  # when the end of the line arrived
-
-
-@dataclass
-class LineReader:
-    """Splits a byte stream into sentences, resynchronising on ``$``.
-
-    Bytes before a ``$`` are garbage; a ``$`` inside a line means the line was cut (a partial
-    line, dropped); an over-long line is dropped. Counts of each go to ``stats``.
-    """
-
-    max_line: int = MAX_LINE
-    _buf: bytearray = field(default_factory=bytearray)
-    _in_line: bool = False
-    stats: dict[str, int] = field(default_factory=lambda: {
-        "lines": 0, "garbage_bytes": 0, "partial": 0, "too_long": 0})
-
-    def feed(self, data: bytes, t_host: float) -> list[RawLine]:
-        out = []
-        for byte in data:
-            if byte == 0x24:  # '$'
-                if self._in_line and self._buf:
-                    self.stats["partial"] += 1
-                self._buf = bytearray(b"$")
-                self._in_line = True
-            elif not self._in_line:
-                if byte not in (0x0A, 0x0D):
-                    self.stats["garbage_bytes"] += 1
-            elif byte in (0x0A, 0x0D):
-                text = self._buf.decode("latin-1")
-                self._buf = bytearray()
-                self._in_line = False
-                self.stats["lines"] += 1
-                out.append(RawLine(text, t_host))
-            else:
-                self._buf.append(byte)
-                if len(self._buf) > self.max_line:
-                    self.stats["too_long"] += 1
-                    self._buf = bytearray()
-                    self._in_line = False
-        return out
+#: The parser of each sentence type, called with the talker and the fields after the address.
+PARSERS = {"RMC": _rmc, "GGA": _gga, "GNS": _gns, "ZDA": _zda}
