@@ -1,130 +1,25 @@
-"""GPS time source: UTC for host-clock instants, from NMEA sentences and an optional PPS edge.
-
-How GPS time reaches the laptop (DESIGN.md, "time tags are photon times"):
-
-* The receiver's PPS output (wired to DCD or CTS of the serial port) marks the start of each UTC
-  second to well under a microsecond; the host stamps the edge with its own clock (the latency
-  is the USB adapter's, well under a millisecond with a 1 ms latency timer).
-* The NMEA sentences that follow say *which* second that edge was: their time belongs to the
-  previous edge, and they arrive 50-900 ms after it. Alone they give UTC only to a few hundred ms.
-
-So with PPS, each edge gives a pair (host time of the edge, UTC label) and UTC at any host
-instant follows from a straight-line fit over recent pairs (offset and host-clock rate):
-``TIMESRC = GPS-PPS`` and ``TIMEUNC = pps_unc_s``. Without PPS (none wired, or lost), UTC comes
-from the arrival of each second's first sentence, less the NMEA latency (measured while PPS was
-there, else the configured one): ``TIMESRC = GPS-NMEA`` with ``TIMEUNC = nmea_unc_s`` (a few
-hundred ms), never pretending to millisecond time. When every source is lost the last model
-holds over, its uncertainty growing with the host clock's drift bound.
-
-Only sentences of a valid fix discipline the clock: a receiver without a fix prints the time of
-its battery-backed clock, which may be seconds off.
-
-Fractional-second labels. Most receivers label their fixes at whole seconds, but some (SiRF,
-MTK, Telit, Quectel) compute them at a fixed fraction of the second (``hhmmss.408``), and fast
-receivers label 5-10 fixes a second. A label ``N + f`` is the fix at ``f`` seconds after the
-edge of second ``N``: with PPS its integer second ``N`` is paired with that edge (the sentences
-arrive ``f`` plus their latency after it); without PPS the label gives NMEA-only time as a whole
-label does, the latency counted from the fix instant ``N + f``.
-
-Dates. A label's date comes from a dated sentence of its own epoch (RMC, ZDA) or, for epochs
-without one (GGA, GNS), from the last dated epoch, a day later when the time of day has wrapped
-past midnight since. A date before ``GpsConfig.earliest_year`` is a receiver whose week counter
-rolled over (1024 weeks, 19.6 years): it is moved forward by 1024 weeks until plausible, with a
-``gps_date_rollover`` event and ``TimeStamp.date_corrected`` set.
-
-UBX. A u-blox receiver mixes binary UBX frames into its NMEA stream (the NEO-M8L sends its time
-only in UBX). The bytes go through :class:`.ubx.UbxReader` first: checksum-valid frames are
-taken out, the bytes between them go to the NMEA line reader. ``NAV-PVT`` is used like an
-NMEA fix sentence (GGA with a date): its UTC, to the millisecond, is the epoch's label, dated
-when ``validDate`` is set; it counts as a valid fix only with ``gnssFixOK``, a GNSS or
-time-only fix type, ``validTime`` and ``fullyResolved`` (and ``confirmedTime`` where the
-receiver reports confirmation), and its position and ellipsoidal height are taken when the fix
-has them. ``NAV-TIMEUTC`` with ``validUTC`` is used like ZDA (it dates and labels an epoch, says
-nothing about the fix). Other frames are counted in ``errors["ubx_skipped"]``; a NAV-PVT or
-NAV-TIMEUTC that does not decode (:class:`.ubx.UbxError`) in ``errors["ubx_invalid"]``.
-
-Nothing a receiver sends can raise here: a line that is not a valid sentence (binary bytes that
-are not a UBX frame, out-of-range fields and implausible years included: :mod:`.nmea` checks
-every field) is counted in ``errors["bad_sentence"]``; valid proprietary sentences (``$PUBX``,
-``$PMTK``, ...) are counted in ``errors["proprietary"]`` and are not errors. Should a valid
-sentence (or UBX message) still make the model raise, it is dropped as a fault: counted in
-``errors["fault"]``, logged, and reported as a ``gps_fault`` event (at most every
-``error_report_s``); ``GpsReceiver.poll`` never lets an exception other than the port's own
-reach the capture session.
-"""
+"""The GPS clock model: NMEA sentences and UBX messages grouped into epochs, dated, paired with
+PPS edges, and UTC of any host instant from a fit over the pairs (or from NMEA arrival alone);
+the whole model is described in :mod:`pipelines.capture.gps`."""
 
 from __future__ import annotations
 
 import calendar
-import contextlib
-import fcntl
 import logging
 import math
-import struct
-import termios
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .clock import Clock
-from .nmea import Gga, Gns, LineReader, NmeaError, Proprietary, Rmc, Zda, parse
-from .ports import PortError
-from .ubx import NavPvt, NavTimeUtc, UbxError, UbxFrame, UbxReader, decode
+from ..nmea import Gga, Gns, LineReader, NmeaError, Proprietary, Rmc, Zda, parse
+from ..ubx import NavPvt, NavTimeUtc, UbxError, UbxFrame, UbxReader, decode
+from .config import GpsConfig, GpsEvent, TimeStamp
 
-__all__ = ["GpsConfig", "TimeStamp", "GpsClock", "PpsWatcher", "GpsEvent"]
+__all__ = ["GpsClock"]
 
 log = logging.getLogger("skyrange.capture.gps")
-
-_LINES = {"DCD": ("cd", termios.TIOCM_CD), "CTS": ("cts", termios.TIOCM_CTS)}
-
-
-@dataclass(frozen=True)
-class GpsConfig:
-    pps_line: str | None = "DCD"  # "DCD", "CTS" or None (no PPS wired)
-    pps_polarity: str = "assert"  # the on-time edge: "assert" (line goes active) or "clear"
-    pps_unc_s: float = 0.001  # host stamping of a PPS edge (USB latency, scheduling)
-    nmea_latency_s: float = 0.3  # typical delay of the first sentence after its edge
-    nmea_unc_s: float = 0.35  # NMEA-only time uncertainty
-    nmea_max_delay_s: float = 0.98  # a sentence later than this after an edge is not its label
-    pps_timeout_s: float = 1.6  # no edge for this long: PPS lost
-    pps_label_timeout_s: float = 10.0  # edges without a readable label this long: PPS lost
-    pps_latency_s: float = 0.0  # mean delay of the host's edge stamp (USB), subtracted
-    fix_timeout_s: float = 3.5  # no valid sentence for this long: fix lost
-    holdover_ppm: float = 50.0  # bound on the host clock's drift while nothing disciplines it
-    fit_pairs: int = 32  # PPS pairs in the offset/rate fit
-    require_checksum: bool = True
-    error_report_s: float = 60.0  # NMEA errors are logged at most this often
-    earliest_year: int = 2010  # a date before this is a GPS week rollover (moved 1024 weeks on)
-
-    def __post_init__(self):
-        if self.pps_line not in (None, "DCD", "CTS"):
-            raise ValueError(f"pps_line must be DCD, CTS or none, got {self.pps_line!r}")
-        if self.pps_polarity not in ("assert", "clear"):
-            raise ValueError(f"pps_polarity must be 'assert' or 'clear', "
-                             f"got {self.pps_polarity!r}")
-
-
-@dataclass(frozen=True)
-class TimeStamp:
-    """UTC of a host instant, with where it came from."""
-
-    utc: float  # POSIX seconds, UTC
-    source: str  # TIMESRC: GPS-PPS or GPS-NMEA
-    unc_s: float  # TIMEUNC
-    fix: bool  # the receiver had a valid fix
-    age_s: float  # since the clock model was last disciplined
-    holdover: bool  # the source is lost and the last model is being extrapolated
-    date_corrected: bool = False  # the receiver's date was moved on by 1024-week rollovers
-
-
-@dataclass(frozen=True)
-class GpsEvent:
-    kind: str  # gps_fix, gps_lost, pps_ok, pps_lost, nmea_errors, gps_position, gps_date_rollover,
-    # gps_fault, gps_leap_second
-    detail: str
 
 
 @dataclass
@@ -457,123 +352,3 @@ class GpsClock:
 
 
 _ROLLOVER_S = 1024 * 7 * 86400.0  # the GPS week counter of the legacy message wraps at 1024
-
-
-class PpsWatcher:
-    """Stamps PPS edges on a modem line with the host clock.
-
-    On a :class:`~pipelines.capture.ports.VirtualPort` it registers a line listener. On a real
-    port it runs a thread blocked in ``TIOCMIWAIT`` (Linux), stamping each change as it wakes;
-    where that ioctl is missing it samples the line at 2 kHz.
-    """
-
-    def __init__(self, port, config: GpsConfig, clock: Clock, gps: GpsClock):
-        self.port = port
-        self.attr, self.mask = _LINES[config.pps_line]
-        self.on_level = config.pps_polarity == "assert"
-        self.clock = clock
-        self.gps = gps
-        self._queue: deque[float] = deque()
-        self._stop = threading.Event()
-        self._thread = None
-        if hasattr(port, "add_line_listener"):
-            port.add_line_listener(self._virtual)
-        else:
-            self._thread = threading.Thread(target=self._run, name="pps", daemon=True)
-            self._thread.start()
-
-    def _virtual(self, line: str, level: bool) -> None:
-        if line == self.attr and level == self.on_level:
-            self._queue.append(self.clock.now())
-
-    def _run(self) -> None:  # pragma: no cover - needs a real port with a PPS signal
-        last = None
-        use_ioctl = hasattr(self.port, "fileno")
-        while not self._stop.is_set():
-            try:
-                if use_ioctl:
-                    try:
-                        fcntl.ioctl(self.port.fileno(), termios.TIOCMIWAIT, self.mask)
-                    except OSError:
-                        use_ioctl = False
-                        continue
-                    t = self.clock.now()
-                    bits = struct.unpack("I", fcntl.ioctl(
-                        self.port.fileno(), termios.TIOCMGET, struct.pack("I", 0)))[0]
-                    level = bool(bits & self.mask)
-                else:
-                    self._stop.wait(0.0005)
-                    t = self.clock.now()
-                    level = bool(getattr(self.port, self.attr))
-            except (OSError, PortError, ValueError, TypeError):
-                return
-            if level != last and level == self.on_level:
-                self._queue.append(t)
-            last = level
-
-    def drain(self) -> None:
-        while self._queue:
-            self.gps.on_edge(self._queue.popleft())
-
-    def close(self) -> None:
-        self._stop.set()
-        with contextlib.suppress(Exception):
-            if hasattr(self.port, "add_line_listener") and self._virtual in self.port._listeners:
-                self.port._listeners.remove(self._virtual)
-
-
-class GpsReceiver:
-    """The GPS on its serial port: reads what has arrived, stamps PPS edges, keeps the model.
-
-    ``poll()`` never blocks; call it often (the capture does, every ``poll_s`` while it waits).
-    It never raises for what the receiver sends: a bad sentence is counted, a sentence the model
-    cannot use is a logged ``gps_fault`` event; a failing port goes to the link (reopened with
-    backoff).
-    The clock model survives an unplugged receiver (it holds over) and resumes on replug.
-    """
-
-    def __init__(self, link, config: GpsConfig, clock: Clock):
-        self.link = link
-        self.config = config
-        self.clock = clock
-        self.model = GpsClock(config)
-        self._watcher: PpsWatcher | None = None
-        self._generation = -1
-
-    def poll(self) -> None:
-        port = self.link.port()
-        now = self.clock.now()
-        if port is not None:
-            try:
-                if self.link.generation != self._generation:
-                    self._generation = self.link.generation
-                    if self._watcher is not None:
-                        self._watcher.close()
-                    self._watcher = (PpsWatcher(port, self.config, self.clock, self.model)
-                                     if self.config.pps_line else None)
-                    # a half line or frame before the unplug is gone
-                    self.model.reader = LineReader()
-                    self.model.ubx = UbxReader()
-                if self._watcher is not None:
-                    self._watcher.drain()
-                waiting = port.in_waiting
-                if waiting:
-                    self.model.feed(port.read(waiting), now)
-            except PortError as exc:
-                self.link.failed(exc)
-        try:
-            self.model.update(now)
-        except Exception as exc:  # noqa: BLE001 - a fault of the model, logged, never raised
-            self.model.fault(exc, "the clock update", now)
-
-    def stamp(self, t_host: float) -> TimeStamp | None:
-        return self.model.stamp(t_host)
-
-    @property
-    def fix(self) -> bool:
-        return self.model.fix
-
-    def close(self) -> None:
-        if self._watcher is not None:
-            self._watcher.close()
-        self.link.close()
