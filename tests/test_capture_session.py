@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from astropy.time import Time
 
-from pipelines.capture import session as session_mod
+from pipelines.capture import exposure as exposure_mod
 from pipelines.capture.gps import GpsConfig
 from pipelines.capture.rehearsal import rehearse_station
 from pipelines.capture.trigger import TriggerConfig
@@ -184,7 +184,7 @@ def test_a_nearly_full_disk_stops_before_writing(tmp_path):
 
 
 def test_a_write_that_hits_enospc_stops_cleanly(tmp_path, monkeypatch):
-    real = session_mod.write_raw_frame
+    real = exposure_mod.write_raw_frame
     calls = []
 
     def failing(path, *a, **k):
@@ -193,7 +193,7 @@ def test_a_write_that_hits_enospc_stops_cleanly(tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(path, *a, **k)
 
-    monkeypatch.setattr(session_mod, "write_raw_frame", failing)
+    monkeypatch.setattr(exposure_mod, "write_raw_frame", failing)
     arch, night, r, rows = capture(tmp_path)
     assert events(rows, "disk_full")[0]["frame_id"] == "feleacu-00002"
     assert r.summary.reason == "disk full" and len(frames(arch, night)) == 1

@@ -20,8 +20,9 @@ from schemas import Archive, NightManifest, write_manifest
 
 from .clock import VirtualClock
 from .merge import MergeReport, merge_night
-from .session import CaptureSession, CaptureSummary, plan_slots
+from .session import CaptureSession, CaptureSummary
 from .simrig import Faults, SimRig, load_sky
+from .slots import plan_slots
 
 __all__ = ["prepare_night", "rehearse_station", "rehearse_night", "Rehearsal",
            "NightRehearsal", "DEFAULT_LAGS"]

@@ -10,13 +10,12 @@ restart continues the numbering from the capture log and the files, never overwr
 
 Triggers are aimed so that the *shutter* opens at the scheduled start: the trigger goes out
 ``shutter_lag_s`` earlier, and DATE-OBS is the GPS-stamped trigger plus the lag.
+
+The session's mount handling is :class:`.pointing.MountControl`, its frames (trigger, exposure,
+tether, raw frame) :class:`.exposure.FrameCapture`: both mixed into :class:`CaptureSession`.
 """
 
-from __future__ import annotations
-
 import contextlib
-import dataclasses
-import errno
 import logging
 import math
 import shutil
@@ -24,54 +23,23 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from astropy.io import fits
-from astropy.time import Time
+from schemas import Archive, NightManifest
 
-from schemas import Archive, FrameHeader, NightManifest, RegionSpec, write_raw_frame
-
-from .caplog import CaptureLog, frame_id_for, frame_number
+from .caplog import CaptureLog, frame_number
 from .clock import Clock
 from .config import StationConfig
+from .exposure import FrameCapture
 from .gps import GpsReceiver, TimeStamp
-from .nexstar import MountError, NexStar, to_mount_coords
-from .ports import Link, LinkEvent, PortError, close_in_state, open_serial
-from .tether import (
-    TetherFolder,
-    UnsupportedFrame,
-    keep_original,
-    load_first,
-    original_path,
-)
+from .nexstar import NexStar, to_mount_coords
+from .pointing import MountControl
+from .ports import Link, LinkEvent, close_in_state, open_serial
+from .slots import Slot, plan_slots
+from .tether import TetherFolder
 from .trigger import CameraTrigger, idle_lines
 
 __all__ = ["Slot", "plan_slots", "CaptureSession", "CaptureSummary", "to_mount_coords"]
 
 log = logging.getLogger("skyrange.capture")
-
-
-@dataclass(frozen=True)
-class Slot:
-    region: RegionSpec
-    start_utc: float  # scheduled shutter opening (POSIX UTC)
-    exptime_s: float
-    cadence_s: float
-
-
-def _posix(iso: str) -> float:
-    return float(Time(iso, scale="utc").unix)
-
-
-def plan_slots(regions, schedule) -> list[Slot]:
-    """Every exposure of the schedule: from start, every cadence, while it ends by the end."""
-    by_id = {r.id: r for r in regions}
-    slots = []
-    for e in schedule:
-        t0, t1 = _posix(e.start_utc), _posix(e.end_utc)
-        n = int(math.floor((t1 - t0 - e.exptime_s) / e.cadence_s + 1e-9)) + 1
-        slots += [Slot(by_id[e.region], t0 + k * e.cadence_s, e.exptime_s, e.cadence_s)
-                  for k in range(max(n, 0))]
-    return sorted(slots, key=lambda s: s.start_utc)
-
 
 
 @dataclass
@@ -92,7 +60,7 @@ def _default_opener(url: str, baudrate: int, lines: dict[str, bool] | None = Non
     return open_serial(url, baudrate, timeout=0.0, lines=lines)
 
 
-class CaptureSession:
+class CaptureSession(MountControl, FrameCapture):
     """One station's capture of one night into ``archive``.
 
     Parameters
@@ -320,291 +288,3 @@ class CaptureSession:
                 return
             self.clock.sleep(self.config.poll_s)
 
-    # -- mount --------------------------------------------------------------------------------
-    def _mount(self) -> NexStar | None:
-        """The mount's driver, one per opening of its port (it asks the firmware once)."""
-        if self.mount_link is None:
-            return None
-        port = self.mount_link.port()
-        if port is None:
-            return None
-        if self._nexstar is None or self._nexstar_gen != self.mount_link.generation:
-            self._nexstar = NexStar(port, self.clock, self.config.mount)
-            self._nexstar_gen = self.mount_link.generation
-        return self._nexstar
-
-    def _mount_failed(self, exc: Exception) -> None:
-        if isinstance(exc, PortError):
-            self.mount_link.failed(exc)
-        elif self._mount_ok:
-            self._event("mount_silent", f"{exc}; frames go on, the mount is asked again every "
-                                        f"{self.config.mount_probe_s:g} s")
-        self._mount_ok = False
-        self._mount_next_probe = self.clock.now() + self.config.mount_probe_s
-
-    def _maybe_probe_mount(self) -> None:
-        if self.mount_link is None or self._mount_ok or self.clock.now() < self._mount_next_probe:
-            return
-        self._mount_next_probe = self.clock.now() + self.config.mount_probe_s
-        mount = self._mount()
-        if mount is None:
-            return
-        try:
-            quick = NexStar(mount.port, self.clock,
-                            dataclasses.replace(self.config.mount, retries=0))
-            if not quick.echo("k"):
-                raise MountError("mount: wrong echo")
-        except (MountError, PortError) as exc:
-            self._mount_failed(exc)
-            return
-        self._mount_ok = True
-        self._event("mount_back", "the mount answers again")
-        if self.target_region is not None and self.pointed != self.target_region:
-            region = next(s.region for s in self.slots if s.region.id == self.target_region)
-            self._point(region, self._utc_now() or 0.0)
-
-    def _point(self, region: RegionSpec, utc: float) -> None:
-        """Goto ``region``, wait for the goto to end and the mount to settle, check it."""
-        if self.mount_link is None:
-            self.pointed = region.id  # a manually pointed telescope
-            return
-        mount = self._mount()
-        if mount is None:
-            self._event("slew_failed", f"{region.id}: mount not connected")
-            self._mount_ok = False
-            return
-        c = self.config.mount
-        try:
-            fw = mount.firmware()
-            if not self._firmware_logged:
-                self._firmware_logged = True
-                self._event("mount_firmware", f"hand controller {fw.text}: "
-                            + ("precise" if fw.has("precise") else "16-bit")
-                            + " positions, tracking mode "
-                            + ("read and set" if fw.has("t") else
-                               "set, not read" if fw.has("T") else
-                               "not settable (set it on the hand controller)")
-                            + f"; goto coordinates {c.epoch}")
-            if not mount.alignment_complete():
-                self._event("slew_failed", f"{region.id}: the mount reports no alignment; "
-                                           "going anyway")
-            mode = self.config.tracking or (
-                "eq-north" if self.station.lat_deg >= 0 else "eq-south")
-            mount.ensure_tracking(mode)
-            ra, dec = to_mount_coords(region.ra_deg, region.dec_deg, utc, c.epoch)
-            mount.goto_radec(ra, dec)
-            t0 = self.clock.now()
-            self.pointed = None
-            while mount.goto_in_progress():
-                if self.clock.now() - t0 > c.goto_timeout_s:
-                    mount.cancel_goto()
-                    self._event("slew_failed", f"{region.id}: goto did not end in "
-                                               f"{c.goto_timeout_s:g} s; cancelled")
-                    return
-                self._idle_for(0.5)
-            self._idle_for(c.settle_s)
-            got_ra, got_dec = mount.get_radec()
-        except (MountError, PortError) as exc:
-            self._mount_failed(exc)
-            self._event("slew_failed", f"{region.id}: {exc}")
-            return
-        if not self._mount_ok:
-            self._mount_ok = True
-            self._event("mount_back", "the mount answers again")
-        from geometry import angular_separation, radec_to_unit
-
-        sep = math.degrees(float(angular_separation(
-            radec_to_unit(math.radians(ra), math.radians(dec)),
-            radec_to_unit(math.radians(got_ra), math.radians(got_dec)))))
-        if sep > c.tolerance_deg:
-            self._event("slew_failed", f"{region.id}: the mount reports {got_ra:.3f} "
-                                       f"{got_dec:+.3f}, {sep:.2f} deg from the target")
-            return
-        self.pointed = region.id
-        self._event("slew", f"{region.id}: at {got_ra:.4f} {got_dec:+.4f} ({c.epoch}), "
-                            f"{sep * 3600:.0f} arcsec from the target, in "
-                            f"{self.clock.now() - t0:.0f} s")
-
-    # -- one frame ------------------------------------------------------------------------------
-    def _get_trigger(self) -> CameraTrigger | None:
-        for _ in range(2):  # a dead port is found by using it; then one immediate reopen
-            port = self.trigger_link.port()
-            if port is None:
-                return None
-            if self._trigger is not None and self._trigger_gen == self.trigger_link.generation:
-                try:
-                    self._trigger.release()
-                    return self._trigger
-                except PortError as exc:
-                    self.trigger_link.failed(exc)
-                    continue
-            try:
-                self._trigger = CameraTrigger(port, self.config.trigger, self.clock,
-                                              wait_until=self._wait_precise)
-            except PortError as exc:
-                self.trigger_link.failed(exc)
-                continue
-            self._trigger_gen = self.trigger_link.generation
-            return self._trigger
-        return None
-
-    def _disk_ok(self, pending: str | None = None) -> bool:
-        folder = self.archive.night_dir(self.night)
-        folder.mkdir(parents=True, exist_ok=True)
-        free = self.disk_usage(folder)[2]
-        need = (self.config.min_free_mb * 1e6
-                + max(self.config.frame_mb * 1e6, 3 * self._largest_file))
-        if free >= need:
-            return True
-        self._event("disk_full", f"{free / 1e6:.0f} MB free, {need / 1e6:.0f} MB needed "
-                                 "(reserve + one frame): capture stopped before writing"
-                                 + (f"; {pending}" if pending else ""))
-        return False
-
-    def _skip(self, slot: Slot, why: str) -> None:
-        self.summary.skipped += 1
-        self._event("skipped", f"slot {Time(slot.start_utc, format='unix').isot} "
-                               f"({slot.region.id}): {why}")
-
-    def _new_frame_id(self) -> str:
-        while True:
-            fid = frame_id_for(self.station_id, self.next_number)
-            self.next_number += 1
-            if not self.archive.path("raw_frame", night=self.night, station=self.station_id,
-                                     frame=fid).exists():
-                return fid
-
-    def _capture(self, slot: Slot) -> bool:
-        """Trigger, stamp, wait for the file, convert, log. False: stop (disk full)."""
-        trig_utc = slot.start_utc - self.lag
-        self._idle_until(lambda: self._host_for(trig_utc) - 0.5)
-        if not self._disk_ok():
-            return False
-        if self._stamp(self.clock.now()) is None:
-            self._skip(slot, "no GPS time yet")
-            return True
-        trigger = self._get_trigger()
-        if trigger is None:
-            self._skip(slot, "trigger adapter not connected")
-            return True
-        host_t = self._host_for(trig_utc)
-        if host_t < self.clock.now() - self.config.late_s:
-            self._skip(slot, "late")
-            return True
-        known = self.tether.snapshot()
-        self._in_frame = True
-        try:
-            return self._expose_and_ingest(slot, trigger, host_t, known)
-        finally:
-            self._in_frame = False
-
-    def _expose_and_ingest(self, slot: Slot, trigger: CameraTrigger, host_t: float,
-                           known: dict) -> bool:
-        try:
-            rec = trigger.expose(host_t, slot.exptime_s)
-        except PortError as exc:
-            self.trigger_link.failed(exc)
-            if trigger.opened is None:
-                self._skip(slot, f"trigger adapter failed before the shutter: {exc}")
-                return True
-            self.summary.missed += 1
-            st = self._stamp(trigger.opened)
-            self._event("missed", f"trigger adapter failed during the exposure: {exc}",
-                        frame_id=self._new_frame_id(), trigger_utc=st.utc,
-                        date_obs_utc=st.utc + self.lag, time_source=st.source,
-                        time_unc_s=st.unc_s, gps_fix=st.fix)
-            return True
-        fid = self._new_frame_id()
-        st_open, st_close = self._stamp(rec.open_host), self._stamp(rec.close_host)
-        if rec.mode == "bulb":
-            exptime = st_close.utc - st_open.utc
-            end_host = rec.close_host + self.lag
-        else:
-            exptime = slot.exptime_s
-            end_host = rec.open_host + self.lag + exptime
-        unc = math.hypot(st_open.unc_s, rec.call_unc_s)
-        times = dict(frame_id=fid, trigger_utc=st_open.utc, date_obs_utc=st_open.utc + self.lag,
-                     exptime_s=exptime, time_source=st_open.source, time_unc_s=unc,
-                     gps_fix=st_open.fix)
-        self._idle_until(end_host, probe=False)
-        after = self.tether.snapshot()
-        for name in self.tether.new_since(known):
-            self._event("stray_file", f"{name} appeared during the exposure of {fid}: not "
-                                      "its frame (a late one?), left in the tether folder")
-        deadline = end_host + self.config.tether.timeout_s
-        nxt = getattr(self, "_next_slot", None)
-        if nxt is not None:  # waiting never costs the next slot
-            ready = self._host_for(nxt.start_utc - self.lag) - self.config.trigger.focus_lead_s
-            deadline = min(deadline, max(ready - 0.3, end_host))
-        files = self.tether.wait_for_frame(after, deadline)
-        full = end_host + self.config.tether.timeout_s
-        if not files and deadline < full and self.tether.new_since(after):
-            # a download still arriving (slow USB): let it finish past the next slot, which
-            # is then late or skipped with its own record, rather than lose this slot's frame
-            # and leave it as a stray file
-            deadline = full
-            files = self.tether.wait_for_frame(after, deadline)
-        if not files:
-            self.summary.missed += 1
-            self._event("missed", f"no frame file in {self.config.tether.folder} "
-                                  f"{deadline - end_host:.1f} s after the exposure end", **times)
-            return True
-        self._largest_file = max(self._largest_file, *(p.stat().st_size for p in files))
-        try:
-            return self._ingest(slot, files, st_open, times)
-        except OSError as exc:
-            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-                self._event("disk_full", f"writing {fid}: {exc}: capture stopped (nothing "
-                                         "half-written: writes are atomic)", **times)
-                return False
-            raise
-
-    def _ingest(self, slot: Slot, files: list[Path], st: TimeStamp, times: dict) -> bool:
-        fid = times["frame_id"]
-        if not self._disk_ok(f"{fid} ({', '.join(p.name for p in files)}) is left in the "
-                             "tether folder, not converted"):
-            return False
-        originals = {}
-        for p in files:
-            dest = original_path(self.archive, self.night, self.station_id, fid, p.suffix)
-            originals[p.name] = keep_original(p, dest)
-        names = ", ".join(p.name for p in files)
-        try:
-            frame = load_first(files)  # the RAW of a JPEG+RAW pair, unless it does not decode
-        except UnsupportedFrame as exc:
-            self.summary.unconvertible += 1
-            self._event("unconvertible", f"{exc} (original kept: {names})", **times)
-            return True
-        image, primary = frame.image, frame.path
-        header = FrameHeader(
-            station=self.station_id, frame_id=fid,
-            date_obs=Time(times["date_obs_utc"], format="unix", scale="utc", precision=6),
-            exptime_s=float(times["exptime_s"]), lat_deg=self.station.lat_deg,
-            lon_deg=self.station.lon_deg, height_m=self.station.height_m,
-            ra_deg=slot.region.ra_deg, dec_deg=slot.region.dec_deg,
-            focal_px=self.camera.focal_px, time_source=st.source, time_unc_s=times["time_unc_s"],
-            instrume=self.camera.instrume, telescop=self.camera.telescop, region=slot.region.id)
-        extra = fits.Header()
-        extra["TRIGTIME"] = (Time(times["trigger_utc"], format="unix", scale="utc",
-                                  precision=6).isot, "UTC of the trigger")
-        extra["SHUTLAG"] = (float(self.lag), "[s] DATE-OBS = TRIGTIME + SHUTLAG")
-        extra["TRIGMODE"] = (self.config.trigger.mode, "pulse (camera-timed) or bulb")
-        extra["GPSFIX"] = (bool(st.fix), "GPS fix valid at the trigger")
-        extra["TIMEHOLD"] = (bool(st.holdover), "time source lost, held over")
-        extra["TIMEAGE"] = (round(float(st.age_s), 3), "[s] since time last disciplined")
-        extra["POINTED"] = (self.pointed == slot.region.id, "mount confirmed the region")
-        extra["ORIGFILE"] = (primary.name[:60], "camera file converted")
-        extra["ORIGSHA"] = originals[primary.name]  # sha256 of ORIGFILE
-        for key, card in frame.cards.items():  # BAYERPAT, BLKLEVEL, SATURATE of a mosaic
-            extra[key] = card
-        path = self.archive.path("raw_frame", night=self.night, station=self.station_id,
-                                 frame=fid)
-        write_raw_frame(path, image, header, extra=extra,
-                        compress=self.config.compress_frames)
-        self.summary.captured += 1
-        self.summary.frames.append(fid)
-        flag = "" if st.fix else "; GPS FIX LOST: time held over"
-        flag += "".join(f"; not converted: {note}" for note in frame.notes)
-        self._event("captured", f"{names} -> {image.shape[1]}x{image.shape[0]} "
-                                f"{image.dtype}{flag}", **times)
-        return True

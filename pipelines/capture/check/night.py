@@ -10,7 +10,7 @@ from pathlib import Path
 from schemas import CameraSpec, NightManifest, RegionSpec, ScheduleEntry, StationSpec
 
 from ..config import StationConfig
-from ..session import plan_slots
+from ..slots import plan_slots
 from .report import OK, PROBLEM, WARN
 
 __all__ = ["schedule_of", "check_schedule", "check_tether", "check_disk", "check_catalog"]

@@ -13,7 +13,8 @@ from schemas import Archive, ContractError
 
 from ..clock import Clock
 from ..config import ConfigError, StationConfig, read_station_config
-from ..session import _default_opener, plan_slots
+from ..session import _default_opener
+from ..slots import plan_slots
 from .devices import check_devices
 from .night import check_catalog, check_disk, check_schedule, check_tether
 from .report import OK, PROBLEM, CheckReport
