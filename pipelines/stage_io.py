@@ -141,6 +141,30 @@ class ArchiveIO(StageIO):
             _check_frame_ids(ref, data[1])
         return data
 
+    def table(self, connection: str, **data_id: str) -> Any:
+        key = self._table_key(connection, data_id)
+        return None if key is None else _frame_cached(*key)
+
+    def rows(self, connection: str, column: str, value: Any, **data_id: str) -> Any:
+        key = self._table_key(connection, data_id)
+        if key is None:
+            return super().rows(connection, column, value, **data_id)  # (raises: no table)
+        groups, empty = _groups_cached(*key, column)
+        return groups.get(value, empty)
+
+    def _table_key(self, connection: str, data_id: dict) -> tuple | None:
+        """What names one version of a table input's file (artifact, path, time, size), the
+        key of the per-process caches below; None when the archive holds no instance."""
+        refs = self.refs(connection, **data_id)
+        if not refs:
+            return None
+        ref = self._one(connection, data_id, refs)
+        if get_artifact(ref.artifact).storage != "parquet":
+            raise ContractError(f"stage {self.stage.name}: input {connection!r} "
+                                f"({ref.artifact}) is not a table")
+        st = ref.path.stat()
+        return ref.artifact, str(ref.path), st.st_mtime_ns, st.st_size
+
     def depend(self, path: Any) -> None:
         record = external_record(self.archive, Path(path))
         self.external[record["path"]] = record
@@ -192,6 +216,29 @@ def _read_table_cached(artifact: str, path: str, mtime_ns: int, size: int) -> An
     once per worker process; the key includes the file's time and size, so a rewritten file is
     read again. Arrow tables are immutable, so sharing them is safe."""
     return read_artifact(artifact, path)
+
+
+# The units of a partitioned stage run in worker processes, each given its own ReadOnlyIO (one
+# per batch of units, often a single unit): a cache held by the IO object would convert the
+# night's table again for every unit, which costs more than the unit itself on a night of
+# hundreds of pairs. So the DataFrames, and their groupings by a column, are cached per
+# process, next to the Arrow tables they come from, keyed by the file's path, time and size
+# (a rewritten file is read again). lru_cache is safe under threads: two threads missing
+# together each compute their own value, and the entry they leave is one of them.
+@functools.lru_cache(maxsize=16)
+def _frame_cached(artifact: str, path: str, mtime_ns: int, size: int) -> Any:
+    """A per-night table as a pandas DataFrame, converted once per process; callers share it
+    and do not change it."""
+    return _read_table_cached(artifact, path, mtime_ns, size).to_pandas()
+
+
+@functools.lru_cache(maxsize=16)
+def _groups_cached(artifact: str, path: str, mtime_ns: int, size: int, column: str) -> tuple:
+    """({value: the rows with ``column == value``, in table order}, the table's empty frame),
+    grouped once per process and table version: a unit looks its rows up, it does not scan
+    the night's table."""
+    frame = _frame_cached(artifact, path, mtime_ns, size)
+    return dict(tuple(frame.groupby(column, sort=False))), frame.iloc[:0]
 
 
 def external_record(archive: Archive, path: Path) -> dict:

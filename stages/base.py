@@ -125,11 +125,37 @@ class StageIO(ABC):
 
     def read_one(self, connection: str, **data_id: str) -> Any:
         """Read the single instance of an input connection (e.g. a per-night table)."""
+        return self.read(self._one(connection, data_id))
+
+    def table(self, connection: str, **data_id: str) -> Any:
+        """The single instance of a table input as a pandas DataFrame, or None when the
+        archive holds none (an optional input).
+
+        The units of a partitioned stage each need a few rows of the night's tables (a pair's
+        candidates, a frame's calibration): converting the table once, not once per unit,
+        is the point. The frame is shared between callers: read it, do not change it.
+        """
         refs = self.refs(connection, **data_id)
+        if not refs:
+            return None
+        return self.read(self._one(connection, data_id, refs)).to_pandas()
+
+    def rows(self, connection: str, column: str, value: Any, **data_id: str) -> Any:
+        """The rows of :meth:`table` with ``column == value``, in table order (as a boolean
+        mask gives them); an empty frame when none matches. The table must exist."""
+        frame = self.table(connection, **data_id)
+        if frame is None:
+            raise ContractError(f"stage input {connection!r}: no instance for "
+                                f"{data_id or 'the night'}")
+        return frame[frame[column] == value]
+
+    def _one(self, connection: str, data_id: dict, refs: list[DataRef] | None = None
+             ) -> DataRef:
+        refs = self.refs(connection, **data_id) if refs is None else refs
         if len(refs) != 1:
             raise ContractError(f"stage input {connection!r}: expected one instance for "
                                 f"{data_id or 'the night'}, found {len(refs)}")
-        return self.read(refs[0])
+        return refs[0]
 
 
 class Stage:

@@ -21,16 +21,21 @@ happens, with a status:
 ``no_history``           running average: neither side has usable earlier frames.
 
 ``n_left``/``n_right`` count the objects found on each side, -1 where the side did not run.
+
+Its connections and Config come first, then the get-run-put wrapper: ``gather`` gets one
+pair's inputs through the StageIO, :func:`algorithms.diffim.difference_pair` (no I/O)
+differences them, and ``run_unit`` returns the rows that the default ``merge`` writes.
 """
 
 from __future__ import annotations
+
+from functools import partial
 
 import pandas as pd
 
 from algorithms.diffim import PAIR_COLUMNS, DifferenceConfig, PairInputs, difference_pair
 from stages._frames import read_frame
-from stages._night import rows_where, table_frame
-from stages._pair_inputs import pair_inputs
+from stages._pair_inputs import FrameTables, pair_inputs
 from stages.base import Connection, Stage, register_stage
 
 __all__ = ["DifferenceConfig", "DifferenceStage"]
@@ -71,13 +76,17 @@ class DifferenceStage(Stage):
         return sorted(pairs)
 
     def gather(self, io, unit: str) -> PairInputs:
-        """Read what pair ``unit`` needs from the archive."""
-        pair = rows_where(table_frame(io, "pairs"), "pair_id", unit).iloc[0].to_dict()
-        return pair_inputs(pair, table_frame(io, "calibrations"),
-                           table_frame(io, "star_matches"),
-                           lambda st, fid: read_frame(io, st, fid), self.config)
+        """Get: what pair ``unit`` needs, read through ``io`` (the night's tables converted
+        and grouped once per process by the StageIO; the frames read where they are used)."""
+        pair = io.rows("pairs", "pair_id", unit).iloc[0].to_dict()
+        tables = FrameTables(io.table("calibrations"),
+                             partial(io.rows, "calibrations", "frame_id"),
+                             partial(io.rows, "star_matches", "frame_id"))
+        return pair_inputs(pair, tables, lambda st, fid: read_frame(io, st, fid), self.config)
 
     def run_unit(self, io, unit: str) -> dict:
+        """Get, run (:func:`~algorithms.diffim.difference_pair`), and give back the pair's rows
+        (merge puts them)."""
         row, cands, _ = difference_pair(self.gather(io, unit), self.config)
         return {"candidates": cands, "difference_pairs": pd.DataFrame([row],
                                                                       columns=PAIR_COLUMNS)}

@@ -23,19 +23,22 @@ retry keeps its rows as they were.
 
 Set a parameter of calibrate or difference here too (``calibrate_<name>``,
 ``difference_<name>``) for the retry to use it.
+
+The stage's connections and Config come first; then the get-run-put wrapper: ``run_unit``
+gets one pair's rows and frames through the StageIO and runs the retry's computations
+(:mod:`.retry`, no I/O) and :func:`algorithms.diffim.difference_pair`; ``merge`` puts the
+final tables (:func:`.retry.final_tables`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from algorithms.astrometry import (
     CalibrateConfig,
     ReferenceStars,
-    calibrate_frame,
     failed_result,
     result_tables,
     with_starting_focal,
@@ -43,23 +46,13 @@ from algorithms.astrometry import (
 from algorithms.diffim import DifferenceConfig, difference_pair
 from schemas import FrameError, get_artifact
 from stages._frames import camera_of, read_frame, read_view
-from stages._pair_inputs import pair_inputs
+from stages._pair_inputs import FrameTables, pair_inputs
 from stages.base import Connection, Stage, register_stage
 
 from .config import RematchConfig
+from .retry import RETRY_RUN_ID, cold_rematch, final_tables, retried_row, with_frames_replaced
 
 __all__ = ["RematchConfig", "RematchStage", "RETRY_RUN_ID"]
-
-#: ``run_id`` of a frame's calibration made by the retry.
-RETRY_RUN_ID = "rematch"
-
-
-def _columns(artifact: str) -> list[str]:
-    return get_artifact(artifact).schema.names
-
-
-def _empty(artifact: str) -> pd.DataFrame:
-    return pd.DataFrame(columns=_columns(artifact))
 
 
 @register_stage
@@ -102,118 +95,62 @@ class RematchStage(Stage):
         dp = io.read_one("difference_pairs").to_pandas()
         return sorted(dp.pair_id[dp.needs_rematch.astype(bool)].tolist())
 
-    # -- one pair -----------------------------------------------------------------------------
-    def _recalibrate(self, io, station: str, frame: str, cache: dict):
-        """The cold re-match of one frame: its FrameResult, and its image (or None)."""
-        refs = io.refs("frames", station=station, frame=frame)
-        if not refs:
-            return None, None
-        try:
-            view, header = read_view(io, refs[0])
-        except FrameError as exc:
-            return failed_result(io.read_header(refs[0]), "failed",
-                                 f"unreadable frame: {exc}"), None
-        image = view.image  # (read_view gave the header its scheduled region)
-        header = with_starting_focal(header, io.manifest,
-                                     self.calibrate_config().focal_source)
-        region = header.region
-        if region not in cache:
-            found = io.refs("reference_stars", region=region) if region else []
-            cache[region] = ReferenceStars.from_table(io.read(found[0])) if found else None
-        stars = cache[region]
-        if stars is None:
-            res = failed_result(header, "failed", f"no reference stars for region {region!r}")
-        else:
-            try:
-                settings = self.calibrate_config().for_camera(camera_of(io, header.station))
-                res = calibrate_frame(image, header, stars, settings,
-                                      prior=None, saturation=view.saturation)
-            except (ValueError, np.linalg.LinAlgError) as exc:
-                res = failed_result(header, "failed", f"{type(exc).__name__}: {exc}")
-        res.row["run_id"] = RETRY_RUN_ID
-        return res, view
-
     def run_unit(self, io, unit: str) -> dict[str, Any]:
-        pairs = io.read_one("pairs").to_pandas()
-        pair = pairs[pairs.pair_id == unit].iloc[0].to_dict()
-        dp = io.read_one("difference_pairs").to_pandas()
-        first = dp[dp.pair_id == unit].iloc[0]
-        cal = io.read_one("calibrations").to_pandas()
-        matches = io.read_one("star_matches").to_pandas()
-        results, images, cache = [], {}, {}
+        """One pair: both frames re-matched cold, the pair differenced again on the new
+        calibrations and star matches; its rows, for the merge."""
+        pair = io.rows("pairs", "pair_id", unit).iloc[0].to_dict()
+        first = io.rows("difference_pairs", "pair_id", unit).iloc[0]
+        results, views, stars = [], {}, {}
         for side in ("left", "right"):
             station, frame = pair[f"{side}_station"], pair.get(f"{side}_frame")
             if not isinstance(frame, str):
                 continue
-            res, image = self._recalibrate(io, station, frame, cache)
+            res, view = self._rematch_frame(io, station, frame, stars)
             if res is not None:
                 results.append(res)
-                images[(station, frame)] = image
+                views[(station, frame)] = view
         new_cal, new_matches = result_tables(results)
-        redone = set(new_cal.frame_id)
-        cal2 = pd.concat([cal[~cal.frame_id.isin(redone)], new_cal], ignore_index=True)
-        matches2 = pd.concat([matches[~matches.frame_id.isin(redone)], new_matches],
-                             ignore_index=True)
+        cal, matches = with_frames_replaced(io.table("calibrations"), io.table("star_matches"),
+                                            new_cal, new_matches)
 
         def load(station, frame):
-            if images.get((station, frame)) is not None:
-                return images[(station, frame)], None
+            if views.get((station, frame)) is not None:
+                return views[(station, frame)], None
             return read_frame(io, station, frame)
 
         dcfg = self.difference_config()
-        row, cands, _ = difference_pair(pair_inputs(pair, cal2, matches2, load, dcfg), dcfg)
-        modes = ", ".join(f"{r.row['frame_id']}: {r.row['status']}"
-                          + (f" ({r.row['mode']})" if r.row["mode"] else "")
-                          for r in results)
-        head = f"retried after a cold star re-match ({modes})"
-        if row["status"] == "too_many_candidates":
-            crowded = ", ".join(f"{row[f'n_{s}']} candidates on the {s} side"
-                                for s in ("left", "right") if row[f"n_{s}"] > dcfg.max_candidates)
-            row["reason"] = (f"{head}: still {crowded} (limit {dcfg.max_candidates}); no "
-                             "further retry")
-        else:
-            row["reason"] = head + (f": {row['reason']}" if row["reason"] else "")
-        row.update(retried=True, first_status=first.status,
-                   first_reason=first.reason if isinstance(first.reason, str) else None)
+        inputs = pair_inputs(pair, FrameTables.grouped(cal, matches), load, dcfg)
+        row, cands, _ = difference_pair(inputs, dcfg)
+        row = retried_row(row, first, results, dcfg)
         return {"calibrations": new_cal, "star_matches": new_matches, "candidates": cands,
-                "difference_pairs": pd.DataFrame([row],
-                                                 columns=_columns("difference_pairs_final"))}
+                "difference_pairs": pd.DataFrame(
+                    [row], columns=get_artifact("difference_pairs_final").schema.names)}
 
-    # -- the final tables ---------------------------------------------------------------------
+    def _rematch_frame(self, io, station: str, frame: str, stars: dict):
+        """Get one frame (its sensor view, its header with its region and starting focal
+        length, its region's reference stars, kept in ``stars`` by region) and re-match it
+        cold (:func:`.retry.cold_rematch`): its FrameResult and view, (None, None) when the
+        archive has no such frame."""
+        refs = io.refs("frames", station=station, frame=frame)
+        if not refs:
+            return None, None
+        try:
+            view, header = read_view(io, refs[0])  # (the header with its scheduled region)
+        except FrameError as exc:
+            return failed_result(io.read_header(refs[0]), "failed",
+                                 f"unreadable frame: {exc}"), None
+        header = with_starting_focal(header, io.manifest,
+                                     self.calibrate_config().focal_source)
+        region = header.region
+        if region not in stars:
+            found = io.refs("reference_stars", region=region) if region else []
+            stars[region] = ReferenceStars.from_table(io.read(found[0])) if found else None
+        return cold_rematch(view, header, stars[region], self.calibrate_config(),
+                            camera_of(io, header.station)), view
+
     def merge(self, io, results: list[tuple[str, dict[str, Any]]]) -> None:
-        def table(name):
-            return io.read_one(name).to_pandas()
-
-        def retried(key):
-            parts = [r[key] for _, r in results if key in r and len(r[key])]
-            return pd.concat(parts, ignore_index=True) if parts else None
-
-        cal, matches = table("calibrations"), table("star_matches")
-        cands, dp = table("candidates"), table("difference_pairs")
-        new_cal = retried("calibrations")
-        if new_cal is not None:
-            # a frame in two retried pairs is re-matched the same way twice: keep one
-            new_cal = new_cal.drop_duplicates(["station", "frame_id"], keep="first")
-            redone = set(zip(new_cal.station, new_cal.frame_id, strict=True))
-            keep = [k not in redone for k in zip(cal.station, cal.frame_id, strict=True)]
-            cal = pd.concat([cal[keep], new_cal], ignore_index=True)
-            keep = [k not in redone
-                    for k in zip(matches.station, matches.frame_id, strict=True)]
-            matches = matches[keep]
-            new_matches = retried("star_matches")
-            if new_matches is not None:
-                new_matches = new_matches.drop_duplicates(["station", "frame_id", "star_id"],
-                                                          keep="first")
-                matches = pd.concat([matches, new_matches], ignore_index=True)
-        done = {u for u, _ in results}
-        new_cands = retried("candidates")
-        cands = cands[~cands.pair_id.isin(done)]
-        if new_cands is not None:
-            cands = pd.concat([cands, new_cands], ignore_index=True)
-        dp = dp.assign(retried=False, first_status=dp.status, first_reason=dp.reason)
-        new_dp = retried("difference_pairs")
-        if new_dp is not None:
-            dp = pd.concat([dp[~dp.pair_id.isin(done)], new_dp], ignore_index=True)
-        for art, df in (("calibrations_final", cal), ("star_matches_final", matches),
-                        ("candidates_final", cands), ("difference_pairs_final", dp)):
-            io.write(art, df if len(df) else _empty(art))
+        """Put: the night's final tables (:func:`.retry.final_tables`)."""
+        first = {name: io.read_one(name).to_pandas()
+                 for name in ("calibrations", "star_matches", "candidates", "difference_pairs")}
+        for art, df in final_tables(first, results).items():
+            io.write(art, df)
