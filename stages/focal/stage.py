@@ -3,133 +3,39 @@
 It reads what the ``calibrate`` stage made (the used stars of every calibrated frame, their
 refined pixels and catalog directions) and writes, per station of the manifest, the paper's
 eq. 1-3 estimate over the star pairs, its pinhole generalisation and the joint least squares
-(:mod:`.joint`) as one row of ``focal_stations``, and a Fig. 3-like PNG (``focal_figure``);
-the report shows them when they are there.
+(:mod:`algorithms.focal.joint`) as one row of ``focal_stations``, and a Fig. 3-like PNG
+(``focal_figure``); the report shows them when they are there.
 
 On demand (:attr:`~stages.base.Stage.on_demand`): a night's run does not start it, since the
 focal length is calibrated once per camera, not every night; ``skyrange run NIGHT --stage
 focal`` does, and the night's later runs keep it current. ``skyrange calibrate focal --night
 NIGHT --write-manifest`` applies its joint values to night.toml, saying and recording what
 changed.
+
+Its connections and Config come first; then the get-run-put wrapper: ``run_night`` gets the
+calibrations, star matches, reference stars and truth through the StageIO,
+:func:`algorithms.focal.night_focal` (no I/O) estimates, and ``run_night`` puts the table and
+the figures.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
-import pandas as pd
-
 from algorithms.focal import (
+    FocalConfig,
+    NoEstimate,
     StationFocal,
-    frame_star_sets,
-    refine_focal_from_frames,
+    figure_title,
+    manifest_observers,
+    night_focal,
     station_focal_png,
+    stations_table,
+    truth_focal,
 )
-from geometry import Station
 
-from ..base import Connection, Stage, param, register_stage
+from ..base import Connection, Stage, register_stage
 
 __all__ = ["FocalConfig", "FocalStage", "NoEstimate", "figure_title", "manifest_observers",
            "night_focal", "stations_table", "truth_focal"]
-
-
-@dataclass(frozen=True)
-class FocalConfig:
-    min_stars: int = param(3, "frames with fewer used stars are left out")
-    reject_k: float = param(4.0, "joint fit: a star farther than reject_k x 1.4826 x the "
-                                 "median reprojection distance is rejected ...")
-    reject_floor_px: float = param(0.6, "... or, if larger, than this [px]")
-    iterations: int = param(20, "Gauss-Newton iterations per fit, at most")
-
-
-@dataclass(frozen=True)
-class NoEstimate:
-    """Why a station has no focal estimate: status ``no_frames`` or ``failed``, the reason."""
-
-    status: str
-    reason: str
-
-
-def manifest_observers(manifest) -> dict[str, Station]:
-    """The observer of each station of a night manifest, by station id."""
-    return {s.id: Station(s.id, s.lat_deg, s.lon_deg, s.height_m) for s in manifest.stations}
-
-
-def truth_focal(truth_frames: pd.DataFrame | None) -> dict[str, float]:
-    """A simulated night's true focal length per station (the median over its frames)."""
-    if truth_frames is None:
-        return {}
-    return truth_frames.groupby("station").focal_px.median().to_dict()
-
-
-def night_focal(calibrations: pd.DataFrame, matches: pd.DataFrame,
-                reference_stars: dict[str, pd.DataFrame], stations: dict[str, Station],
-                config: FocalConfig | None = None, *,
-                station: str | None = None) -> dict[str, StationFocal | NoEstimate]:
-    """Per station of ``stations`` (or only ``station``), sorted: its :class:`StationFocal`
-    from the used stars of its calibrated frames, or :class:`NoEstimate`.
-
-    The tables are those of :func:`.frames.frame_star_sets`; its errors (a matched star that
-    is not a reference star, a station of the calibrations not in ``stations``) are raised.
-    """
-    config = config or FocalConfig()
-    frames = frame_star_sets(calibrations, matches, reference_stars, stations,
-                             station=station, min_stars=config.min_stars)
-    out: dict[str, StationFocal | NoEstimate] = {}
-    for st in sorted(stations) if station is None else [station]:
-        mine = [fr for fr in frames if fr.station == st]
-        if not mine:
-            out[st] = NoEstimate("no_frames", f"no calibrated frame with {config.min_stars} or "
-                                              "more used stars")
-            continue
-        try:
-            out[st] = refine_focal_from_frames(
-                mine, reject_k=config.reject_k, reject_floor_px=config.reject_floor_px,
-                iterations=config.iterations)[st]
-        except ValueError as exc:  # the joint fit: too few stars for its parameters
-            out[st] = NoEstimate("failed", str(exc))
-    return out
-
-
-def stations_table(results: dict[str, StationFocal | NoEstimate], manifest,
-                   truth: dict[str, float]) -> pd.DataFrame:
-    """The ``focal_stations`` rows of :func:`night_focal`'s results."""
-    rows = []
-    for st, r in results.items():
-        row = {"station": st, "manifest_px": manifest.station(st).camera.focal_px,
-               "truth_px": float(truth.get(st, np.nan))}
-        if isinstance(r, NoEstimate):
-            nan = float("nan")
-            row.update(status=r.status, reason=r.reason, frames=0, calibrations_px=nan,
-                       pairs=0, joint_stars=0, joint_rejected=0,
-                       **{k: nan for k in _ESTIMATES})
-        else:
-            p, q, j = r.pairs, r.pinhole, r.joint
-            row.update(
-                status="ok", reason=None, frames=r.frames, calibrations_px=r.calibrations_px,
-                pairs=p.pairs, pairs_median_px=p.median_px, pairs_mean_px=p.mean_px,
-                pairs_std_px=p.std_px, pairs_robust_px=p.robust_px,
-                pinhole_median_px=q.median_px, pinhole_mean_px=q.mean_px,
-                pinhole_std_px=q.std_px, pinhole_robust_px=q.robust_px,
-                joint_focal_px=j.focal_px, joint_sigma_px=j.sigma_px,
-                joint_frame_scatter_px=j.frame_scatter_px, joint_rms_px=j.rms_px,
-                joint_stars=j.stars, joint_rejected=j.rejected)
-        rows.append(row)
-    return pd.DataFrame(rows, columns=_COLUMNS)
-
-
-_ESTIMATES = ("pairs_median_px", "pairs_mean_px", "pairs_std_px", "pairs_robust_px",
-              "pinhole_median_px", "pinhole_mean_px", "pinhole_std_px", "pinhole_robust_px",
-              "joint_focal_px", "joint_sigma_px", "joint_frame_scatter_px", "joint_rms_px")
-_COLUMNS = ["station", "status", "reason", "frames", "manifest_px", "calibrations_px",
-            "truth_px", "pairs", *_ESTIMATES, "joint_stars", "joint_rejected"]
-
-
-def figure_title(night: str, result: StationFocal) -> str:
-    """The title of a station's figure."""
-    return (f"{night} {result.station}: focal distances from the star pairs of "
-            f"{result.frames} calibrated frames")
 
 
 @register_stage
@@ -158,17 +64,16 @@ class FocalStage(Stage):
     Config = FocalConfig
 
     def run_night(self, io) -> None:
+        # get
         manifest = io.manifest
         cal = io.read_one("calibrations").to_pandas()
         matches = io.read_one("matches").to_pandas()
-        refs = {}
-        for region in sorted(set(cal.loc[cal.status == "ok", "region"].dropna())):
-            found = io.refs("reference_stars", region=region)
-            if found:
-                refs[region] = io.read(found[0]).to_pandas()
+        refs = _reference_stars(io, cal)
         truth_refs = io.refs("truth")
         truth = truth_focal(io.read(truth_refs[0]).to_pandas() if truth_refs else None)
+        # run
         results = night_focal(cal, matches, refs, manifest_observers(manifest), self.config)
+        # put
         io.write("stations", stations_table(results, manifest, truth))
         for st, r in results.items():
             if isinstance(r, StationFocal):
@@ -178,3 +83,13 @@ class FocalStage(Stage):
         if not any(isinstance(r, StationFocal) for r in results.values()):
             io.warn(f"night {io.night}: no station has a focal estimate ("
                     + "; ".join(f"{st}: {r.reason}" for st, r in results.items()) + ")")
+
+
+def _reference_stars(io, cal) -> dict:
+    """The reference stars of each region with a calibrated frame, by region."""
+    refs = {}
+    for region in sorted(set(cal.loc[cal.status == "ok", "region"].dropna())):
+        found = io.refs("reference_stars", region=region)
+        if found:
+            refs[region] = io.read(found[0]).to_pandas()
+    return refs

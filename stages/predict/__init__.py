@@ -1,7 +1,8 @@
-"""Predictions from the night's element sets (paper Sec. 7, "predicted range").
+"""Predictions from the night's element sets (paper Sec. 7, "predicted range"): the
+``predict`` stage (:mod:`.stage`); the algorithm is :mod:`algorithms.ephemeris`.
 
 Every element set of the night's TLE file is propagated with SGP4 (vectorised over all sets,
-``sgp4.SatrecArray`` through :func:`geometry.propagate_itrs`) to each pair's mid-exposure: its
+``sgp4.SatrecArray`` through :func:`geometry.propagate_teme`) to each pair's mid-exposure: its
 ECEF position, the ranges from both stations, and, through each frame's calibrated R, its pixel
 position in both images (the apparent direction: light time and diurnal aberration,
 :func:`geometry.apparent_direction_itrs`), with in-field flags.
