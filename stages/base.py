@@ -2,9 +2,11 @@
 
 A stage is three small pieces, as LSST's PipelineTask is: its connections (the artifact types it
 reads and writes), its config (typed parameters, the paper's defaults, each with a doc) and the
-algorithm. The algorithm lives in pure functions of the stage's module; :meth:`Stage.run_night`
-is the thin wrapper that reads inputs through a :class:`StageIO`, calls them, and writes outputs.
-The runner (``pipelines.runner``) owns every path, the provenance record and the skip decision.
+algorithm. The algorithm lives in pure functions (in-memory tables and images in, tables out;
+the per-frame and per-pair ones in ``algorithms/``); :meth:`Stage.run_night` (or
+:meth:`Stage.run_unit` and :meth:`Stage.merge`) is the thin wrapper that gets inputs through a
+:class:`StageIO`, calls them, and puts outputs. The runner (``pipelines.runner``) owns every
+path, every read cache (:meth:`StageIO.table`), the provenance record and the skip decision.
 """
 
 from __future__ import annotations
