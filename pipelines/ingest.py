@@ -677,8 +677,7 @@ def _log(cands: list[_Candidate]) -> pd.DataFrame:
 
 def _ingest_catalog(src: Path, dst: Path) -> None:
     """A CSV with ra_deg, dec_deg, mag, or a Parquet catalog: validated, then organised."""
-    from stages.catalog.importers import import_csv
-    from stages.catalog.local import conform_catalog, write_catalog
+    from algorithms.catalog import conform_catalog, import_csv, write_catalog
 
     if src.suffix.lower() == ".csv":
         import_csv(src, dst)

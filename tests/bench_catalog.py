@@ -6,7 +6,7 @@ Not collected by pytest (the name does not start with ``test_``); run it as
 
 It builds a seeded synthetic all-sky catalog in a temporary folder (uniform on the sphere,
 magnitudes rising in number towards 16, proper motions with 10 % missing), writes it with
-:func:`stages.catalog.write_catalog`, and times :meth:`LocalCatalog.query_box` at several
+:func:`algorithms.catalog.write_catalog`, and times :meth:`LocalCatalog.query_box` at several
 field centres, including one across RA 0/360 and one at Dec +80. For each it prints the first
 and the median time, the row groups read out of the total, the rows read and the stars found.
 Target: under 0.5 s per query. Exit status 1 if a query misses it.
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from stages.catalog import LocalCatalog, write_catalog
+    from algorithms.catalog import LocalCatalog, write_catalog
 
     with tempfile.TemporaryDirectory(prefix="skyrange-bench-") as tmp:
         path = (args.keep or Path(tmp)) / "bench_catalog.parquet"

@@ -19,21 +19,20 @@ import pytest
 from astropy.coordinates import SkyCoord
 from astropy.time import Time
 
-from pipelines.audit import audit_night
-from pipelines.runner import run_stage
-from schemas import read_table, sha256_file, write_manifest
-from stages.catalog import (
+from algorithms.catalog import (
     CatalogConfig,
     CatalogError,
     CatalogQuery,
-    CatalogStage,
     EmbeddedProvider,
     embedded_catalog,
+    embedded_catalog_path,
+    in_box,
 )
-from stages.catalog import embedded as embedded_module
-from stages.catalog.embedded import embedded_catalog_path
-from stages.catalog.local import in_box
-from stages.catalog.stage import NoCatalog
+from algorithms.catalog import embedded as embedded_module
+from pipelines.audit import audit_night
+from pipelines.runner import run_stage
+from schemas import read_table, sha256_file, write_manifest
+from stages.catalog import CatalogStage, NoCatalog
 
 #: Arcseconds allowed between a catalog row and an outside authority's place at J2016.0
 #: (SIMBAD's J2000 places moved by astropy; both agree with Gaia to a few mas).

@@ -7,7 +7,7 @@ import gzip
 import numpy as np
 import pytest
 
-from stages.catalog import (
+from algorithms.catalog import (
     CatalogError,
     LocalCatalog,
     import_csv,

@@ -9,13 +9,16 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from stages.catalog import CatalogError, LocalCatalog, drop_crowded, write_catalog
-from stages.catalog.local import (
+from algorithms.catalog import (
     COLUMNS,
+    CatalogError,
+    LocalCatalog,
     apply_proper_motion,
     band_layout,
     crowded_mask,
+    drop_crowded,
     in_box,
+    write_catalog,
 )
 
 N_STARS = 200_000

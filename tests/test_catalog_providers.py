@@ -12,8 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 from astropy.table import MaskedColumn, Table
 
-from pipelines.cli import main
-from stages.catalog import (
+from algorithms.catalog import (
     AnswerCache,
     CachedProvider,
     CatalogError,
@@ -23,12 +22,13 @@ from stages.catalog import (
     NoCachedAnswer,
     OnlineProvider,
     VizierProvider,
+    answer_table,
     query_hash,
     select_answer,
     vizier_to_catalog,
     write_catalog,
 )
-from stages.catalog.providers import answer_table
+from pipelines.cli import main
 
 
 def _catalog(n=2000, seed=3):

@@ -13,26 +13,26 @@ import pyarrow.parquet as pq
 import pytest
 from astropy.time import Time
 
-from geometry import Camera, Station, star_unit_vectors_itrs
-from pipelines.audit import audit_night
-from pipelines.runner import run_stage
-from schemas import RegionSpec, read_table, write_manifest
-from stages.base import STAGES
-from stages.catalog import (
+from algorithms.catalog import (
     CatalogConfig,
     CatalogError,
     CatalogQuery,
-    CatalogStage,
     LocalCatalog,
     OnlineProvider,
     RegionPlan,
     VizierProvider,
     fetch_answers,
+    region_id_from_pointing,
     regions_from_frames,
     select_reference_stars,
     write_catalog,
 )
-from stages.catalog.stage import region_id_from_pointing
+from geometry import Camera, Station, star_unit_vectors_itrs
+from pipelines.audit import audit_night
+from pipelines.runner import run_stage
+from schemas import RegionSpec, read_table, write_manifest
+from stages.base import STAGES
+from stages.catalog import CatalogStage
 
 
 @pytest.fixture

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from algorithms.catalog import CatalogError
 from algorithms.focal import (
     DEFAULT_SIDE,
     estimate_focal,
@@ -19,7 +20,6 @@ from algorithms.focal import (
     read_star_table,
     sigma_clipped_mean,
 )
-from stages.catalog import CatalogError
 
 TABLE1 = "paper_table1_reference_stars.csv"
 #: Paper Sec. 3.2: right (Marisel) median, mean, std of the pair values; left (Feleacu) median.

@@ -1,4 +1,4 @@
-"""Importers: build a local catalog file (:mod:`.local`) from Tycho-2 or from a CSV table.
+"""Importers: build a local catalog file (:mod:`.layout`) from Tycho-2 or from a CSV table.
 
 Both read their source in chunks of lines, keep only compact numeric arrays (about 50 bytes a
 star: 2.5 M Tycho-2 stars take ~130 MB), then sort and write the banded Parquet layout once.
@@ -41,8 +41,9 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from .errors import CatalogError
-from .local import DEFAULT_BAND_DEG, DEFAULT_MAX_ROWS_PER_GROUP, SCHEMA, write_catalog
+from schemas.errors import CatalogError
+
+from .layout import DEFAULT_BAND_DEG, DEFAULT_MAX_ROWS_PER_GROUP, SCHEMA, write_catalog
 
 __all__ = ["import_csv", "import_tycho2", "tycho2_designation", "tycho2_star_id"]
 
@@ -183,7 +184,7 @@ def import_tycho2(catalog_dat_path: str | os.PathLike, out_path: str | os.PathLi
     catalog : str
         Value of the ``catalog`` column.
     band_deg, max_rows_per_group
-        Layout, see :func:`~stages.catalog.local.write_catalog`.
+        Layout, see :func:`~algorithms.catalog.layout.write_catalog`.
     chunk_rows : int
         Lines parsed at a time.
 

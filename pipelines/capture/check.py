@@ -365,9 +365,13 @@ def _check_disk(config, manifest, archive, night, disk_usage, rep) -> None:
 
 
 def _check_catalog(config, manifest, archive, night, catalog_file, rep) -> None:
-    from stages.catalog.embedded import EmbeddedProvider
-    from stages.catalog.providers import LocalProvider
-    from stages.catalog.stage import CatalogConfig, plan_regions, select_reference_stars
+    from algorithms.catalog import (
+        CatalogConfig,
+        EmbeddedProvider,
+        LocalProvider,
+        plan_regions,
+        select_reference_stars,
+    )
 
     regions, schedule = _schedule(config, manifest)
     used = {e.region for e in schedule}

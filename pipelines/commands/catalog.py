@@ -15,8 +15,7 @@ import argparse
 import json
 import sys
 
-from schemas import Archive
-from stages.catalog import (
+from algorithms.catalog import (
     VIZIER_CATALOGS,
     CatalogConfig,
     LocalCatalog,
@@ -24,6 +23,7 @@ from stages.catalog import (
     import_csv,
     import_tycho2,
 )
+from schemas import Archive
 
 from .common import command_group, reports_errors
 
