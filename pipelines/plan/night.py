@@ -20,17 +20,17 @@ import numpy as np
 import pandas as pd
 from astropy.time import Time
 
-from geometry import itrs_to_radec_deg, star_unit_vectors_itrs
-from geometry.orbits import Tle
-from schemas import NightManifest, RegionSpec, ScheduleEntry, StationSpec
-from stages.catalog import (
+from algorithms.catalog import (
     CatalogConfig,
     EmbeddedProvider,
     LocalProvider,
     plan_regions,
+    region_id_from_pointing,
     select_reference_stars,
 )
-from stages.catalog.stage import region_id_from_pointing
+from geometry import itrs_to_radec_deg, star_unit_vectors_itrs
+from geometry.orbits import Tle
+from schemas import NightManifest, RegionSpec, ScheduleEntry, StationSpec
 
 from .schedule import Schedule, Visit, best_schedule
 from .tracks import Conditions, Tracks, compute_tracks, magnitude_estimate
@@ -69,8 +69,8 @@ def field_centre(tracks: Tracks, ra_deg: float, dec_deg: float, k: int) -> np.nd
 def star_counter(manifest: NightManifest, night_dir: Path | None, cond: Conditions
                  ) -> tuple[Callable[[float, float], int], str]:
     """A function (ra_deg, dec_deg) -> the number of reference stars the catalog stage would
-    keep in a field there (its own box and selection: :func:`stages.catalog.plan_regions`,
-    :func:`stages.catalog.select_reference_stars`), and the catalog's name. The catalog is
+    keep in a field there (its own box and selection: :func:`algorithms.catalog.plan_regions`,
+    :func:`algorithms.catalog.select_reference_stars`), and the catalog's name. The catalog is
     the night's (night.toml ``catalog_file``, else ``stars.parquet``), else the embedded
     Gaia DR3 to G 10, as the catalog stage chooses."""
     config = CatalogConfig(min_stars=cond.min_stars)

@@ -95,9 +95,13 @@ def check_disk(config, manifest, archive, night, disk_usage, rep) -> None:
 
 
 def check_catalog(config, manifest, archive, night, catalog_file, rep) -> None:
-    from stages.catalog.embedded import EmbeddedProvider
-    from stages.catalog.providers import LocalProvider
-    from stages.catalog.stage import CatalogConfig, plan_regions, select_reference_stars
+    from algorithms.catalog import (
+        CatalogConfig,
+        EmbeddedProvider,
+        LocalProvider,
+        plan_regions,
+        select_reference_stars,
+    )
 
     regions, schedule = schedule_of(config, manifest)
     used = {e.region for e in schedule}
