@@ -27,7 +27,8 @@ from .errors import FrameError
 from .ids import validate_id
 
 __all__ = ["REQUIRED_KEYWORDS", "POINTING_KEYWORDS", "SENSOR_KEYWORDS", "TIME_SOURCES",
-           "BAYER_PATTERNS", "FrameHeader", "read_raw_frame", "read_raw_header", "write_raw_frame"]
+           "BAYER_PATTERNS", "FrameHeader", "read_raw_frame", "read_raw_header", "write_raw_frame",
+           "open_fits", "image_hdu"]
 
 #: keyword -> (python type, meaning)
 REQUIRED_KEYWORDS: dict[str, tuple[type, str]] = {
@@ -240,7 +241,9 @@ def _check_length(path: object, size: int, need: int) -> None:
                                f"{need}")
 
 
-def _image_hdu(hdul: fits.HDUList, path: object):
+def image_hdu(hdul: fits.HDUList, path: object):
+    """The HDU holding the image (the primary, or the first extension with data, compressed
+    or not); a FrameError if there is none or the file is cut short."""
     for hdu in hdul:
         if isinstance(hdu, fits.CompImageHDU) or (
                 isinstance(hdu, (fits.PrimaryHDU, fits.ImageHDU)) and hdu.header.get("NAXIS", 0)):
@@ -256,10 +259,11 @@ def _image_hdu(hdul: fits.HDUList, path: object):
     raise FrameError(path, "no image HDU (primary and extensions hold no data)")
 
 
-def _open(path: str | os.PathLike):
+def open_fits(path: str | os.PathLike):
+    """The file's HDUs, read whole; a FrameError if it is missing or no FITS file."""
     try:
         with warnings.catch_warnings():
-            # truncation is reported by _image_hdu as a FrameError, not as a log warning
+            # truncation is reported by image_hdu as a FrameError, not as a log warning
             warnings.filterwarnings("ignore", message="File may have been truncated")
             return fits.open(path, memmap=False, lazy_load_hdus=False)
     except FileNotFoundError:
@@ -357,8 +361,8 @@ def read_raw_header(path: str | os.PathLike) -> FrameHeader:
         raise FrameError(path, f"not a readable FITS file: {exc}") from None
     if values is not None:
         return parse_header(values, path)
-    with _open(path) as hdul:
-        return parse_header(_image_hdu(hdul, path).header, path)
+    with open_fits(path) as hdul:
+        return parse_header(image_hdu(hdul, path).header, path)
 
 
 def read_raw_frame(path: str | os.PathLike) -> tuple[np.ndarray, FrameHeader]:
@@ -370,8 +374,8 @@ def read_raw_frame(path: str | os.PathLike) -> tuple[np.ndarray, FrameHeader]:
         Unreadable file, no image, wrong dimensionality or type, or a keyword of the contract
         missing or invalid; the message names the file and the keyword.
     """
-    with _open(path) as hdul:
-        hdu = _image_hdu(hdul, path)
+    with open_fits(path) as hdul:
+        hdu = image_hdu(hdul, path)
         header = parse_header(hdu.header, path)
         try:
             data = hdu.data
