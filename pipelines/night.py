@@ -33,8 +33,8 @@ from .locks import NightLocked, night_lock
 from .runner import NOT_RUN, CannotRun, RunResult, forget_outputs, run_stage
 from .stage_io import output_dirs
 
-__all__ = ["NightReport", "run_nights", "night_summary", "Progress", "check_night_records",
-           "night_stages"]
+__all__ = ["NightReport", "run_nights", "run_stages", "night_summary", "Progress",
+           "check_night_records", "night_stages"]
 
 log = logging.getLogger("skyrange.night")
 _current = threading.local()
@@ -153,8 +153,8 @@ def _run_locked(archive: Archive, night: str, stages: list[type[Stage]], configs
         root.setLevel(logging.INFO)
     try:
         log.info("night %s: running %s", night, ", ".join(s.name for s in stages))
-        report.results = _run_stages(archive, night, stages, configs, force, executor,
-                                     progress)
+        report.results = run_stages(archive, night, stages, configs, force, executor,
+                                    progress)
         report.summary = night_summary(archive, night)
     except (ContractError, OSError, ValueError, KeyError, RuntimeError) as exc:
         report.error = f"{type(exc).__name__}: {exc}"
@@ -167,8 +167,8 @@ def _run_locked(archive: Archive, night: str, stages: list[type[Stage]], configs
     return report
 
 
-def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs: dict,
-                force: bool, executor, progress) -> list[RunResult]:
+def run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs: dict,
+               force: bool, executor, progress) -> list[RunResult]:
     """Run ``stages`` (in dependency order) on one night; their results in that order.
 
     With a cluster, a stage may start beside others once the stages it reads from have
@@ -184,103 +184,122 @@ def _run_stages(archive: Archive, night: str, stages: list[type[Stage]], configs
     with the same reason and ``blocked_by``; a stage that reads them optionally runs, its
     result listing them in ``without``.
     """
-    producers = artifact_producers()
-    names = {cls.name for cls in stages}
-    hashes = HashPrefetch()  # the stages side by side share the inputs' hashing
-    done: dict[str, RunResult] = {}
+    plan = _NightRun(archive, night, stages, configs, force, executor, progress)
+    if getattr(executor, "workers", 1) <= 1 or len(stages) <= 1:
+        return plan.one_at_a_time()
+    return plan.side_by_side()
 
-    def not_run(name: str | None) -> RunResult | None:
-        result = done.get(name) if name is not None else None
+
+class _NightRun:
+    """One night's run of ``stages``: the results so far, and how to run or block a stage."""
+
+    def __init__(self, archive: Archive, night: str, stages: list[type[Stage]],
+                 configs: dict, force: bool, executor, progress):
+        self.archive, self.night, self.stages = archive, night, stages
+        self.configs, self.force, self.executor, self.progress = configs, force, executor, progress
+        self.producers = artifact_producers()
+        self.names = {cls.name for cls in stages}
+        self.hashes = HashPrefetch()  # the stages side by side share the inputs' hashing
+        self.done: dict[str, RunResult] = {}
+
+    def not_run(self, name: str | None) -> RunResult | None:
+        result = self.done.get(name) if name is not None else None
         return result if result is not None and result.status == NOT_RUN else None
 
-    def blocked(cls: type[Stage]) -> RunResult | None:
+    def blocked(self, cls: type[Stage]) -> RunResult | None:
         """NOT_RUN if a stage of this run that makes an input it needs did not run."""
         for conn in cls.inputs.values():
-            cause = not_run(producers.get(conn.artifact))
+            cause = self.not_run(self.producers.get(conn.artifact))
             if cause is not None and (not conn.optional or conn.needs_producer):
-                forget_outputs(cls, archive, night)
-                log.info("%s %s: not run (needs %s of stage %s, not run)", night, cls.name,
+                forget_outputs(cls, self.archive, self.night)
+                log.info("%s %s: not run (needs %s of stage %s, not run)", self.night, cls.name,
                          conn.artifact, cause.stage)
-                return RunResult(cls.name, night, NOT_RUN, reason=cause.reason,
+                return RunResult(cls.name, self.night, NOT_RUN, reason=cause.reason,
                                  blocked_by=cause.stage)
         return None
 
-    def run(cls: type[Stage], **hooks) -> RunResult:
+    def run(self, cls: type[Stage], **hooks) -> RunResult:
+        archive, night, producers = self.archive, self.night, self.producers
         # stages of this run, run (or found current) before this one: no need to check them
         upstream = {producers.get(c.artifact) for c in cls.inputs.values()} - {None, cls.name}
         # an on-demand stage that has not run on the night made nothing that could be stale
         checked = all(STAGES[n].on_demand and not archive.provenance_path(night, n).is_file()
-                      for n in upstream - names)
+                      for n in upstream - self.names)
         without = sorted({c.artifact for c in cls.inputs.values()
-                          if c.optional and not_run(producers.get(c.artifact)) is not None})
+                          if c.optional and self.not_run(producers.get(c.artifact)) is not None})
         try:
-            result = run_stage(cls(configs.get(cls.name)), archive, night, force=force,
-                               executor=executor, progress=progress,
-                               upstream_checked=checked, hashes=hashes, **hooks)
+            result = run_stage(cls(self.configs.get(cls.name)), archive, night, force=self.force,
+                               executor=self.executor, progress=self.progress,
+                               upstream_checked=checked, hashes=self.hashes, **hooks)
         except CannotRun as exc:
             log.info("%s %s: not run: %s", night, cls.name, exc)
             return RunResult(cls.name, night, NOT_RUN, reason=str(exc))
         result.without = without
         return result
 
-    if getattr(executor, "workers", 1) <= 1 or len(stages) <= 1:
-        for cls in stages:
-            done[cls.name] = blocked(cls) or run(cls)
-        return [done[cls.name] for cls in stages]
-    events: queue.Queue = queue.Queue()
+    def one_at_a_time(self) -> list[RunResult]:
+        for cls in self.stages:
+            self.done[cls.name] = self.blocked(cls) or self.run(cls)
+        return [self.done[cls.name] for cls in self.stages]
 
-    def one(cls: type[Stage]) -> None:
-        _current.night = night  # this thread's log lines go to the night's log
+    def side_by_side(self) -> list[RunResult]:
+        """Stages started, in order, as their inputs are ready while every running stage just
+        waits for the workers; each in a thread of its own, reporting through ``events``."""
+        night, done = self.night, self.done
+        events: queue.Queue = queue.Queue()
+        deps = stage_dependencies(self.stages)
+        todo = [cls for cls in self.stages]
+        running: dict[str, bool] = {}  # stage -> whether it only waits for the workers
+        ready_outputs: set[str] = set()  # stages whose outputs are written (record to come)
+        error: BaseException | None = None
+        threads = []
+        while todo or running:
+            while error is None and todo and all(running.values()):
+                ready = [cls for cls in todo
+                         if all(d in done or d in ready_outputs for d in deps[cls.name])]
+                if not ready:
+                    break
+                todo.remove(ready[0])
+                # (its producers are done: a stage whose outputs are written did run)
+                if (result := self.blocked(ready[0])) is not None:
+                    done[ready[0].name] = result
+                    continue
+                running[ready[0].name] = False
+                t = threading.Thread(target=self._in_thread, args=(ready[0], events),
+                                     name=f"{night}-{ready[0].name}", daemon=True)
+                t.start()
+                threads.append(t)
+            if not running:
+                break
+            kind, name, value = events.get()
+            if kind in ("sent", "ready"):  # waiting for the workers (units, or hashes)
+                running[name] = True
+                if kind == "ready":
+                    ready_outputs.add(name)
+                continue
+            del running[name]
+            if kind == "failed":
+                if error is not None:  # the first is raised; the others must not go unseen
+                    log.error("night %s: stage %s failed too: %s: %s", night, name,
+                              type(value).__name__, value)
+                error = error or value
+            else:
+                done[name] = value
+        for t in threads:
+            t.join()
+        if error is not None:
+            raise error
+        return [done[cls.name] for cls in self.stages]
+
+    def _in_thread(self, cls: type[Stage], events: queue.Queue) -> None:
+        _current.night = self.night  # this thread's log lines go to the night's log
         try:
-            result = run(cls, dispatched=lambda: events.put(("sent", cls.name, None)),
-                         outputs_ready=lambda: events.put(("ready", cls.name, None)))
+            result = self.run(cls, dispatched=lambda: events.put(("sent", cls.name, None)),
+                              outputs_ready=lambda: events.put(("ready", cls.name, None)))
         except BaseException as exc:  # noqa: BLE001 - raised in the calling thread
             events.put(("failed", cls.name, exc))
         else:
             events.put(("done", cls.name, result))
-    deps = stage_dependencies(stages)
-    todo = [cls for cls in stages]
-    running: dict[str, bool] = {}  # stage -> whether it only waits for the workers
-    ready_outputs: set[str] = set()  # stages whose outputs are written (record to come)
-    error: BaseException | None = None
-    threads = []
-    while todo or running:
-        while error is None and todo and all(running.values()):
-            ready = [cls for cls in todo
-                     if all(d in done or d in ready_outputs for d in deps[cls.name])]
-            if not ready:
-                break
-            todo.remove(ready[0])
-            # (its producers are done: a stage whose outputs are written did run)
-            if (result := blocked(ready[0])) is not None:
-                done[ready[0].name] = result
-                continue
-            running[ready[0].name] = False
-            t = threading.Thread(target=one, args=(ready[0],), name=f"{night}-{ready[0].name}",
-                                 daemon=True)
-            t.start()
-            threads.append(t)
-        if not running:
-            break
-        kind, name, value = events.get()
-        if kind in ("sent", "ready"):  # waiting for the workers (units, or hashes)
-            running[name] = True
-            if kind == "ready":
-                ready_outputs.add(name)
-            continue
-        del running[name]
-        if kind == "failed":
-            if error is not None:  # the first is raised; the others must not go unseen
-                log.error("night %s: stage %s failed too: %s: %s", night, name,
-                          type(value).__name__, value)
-            error = error or value
-        else:
-            done[name] = value
-    for t in threads:
-        t.join()
-    if error is not None:
-        raise error
-    return [done[cls.name] for cls in stages]
 
 
 def check_night_records(archive: Archive, night: str) -> None:

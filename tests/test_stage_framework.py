@@ -337,7 +337,7 @@ def test_with_a_cluster_a_stage_starts_while_another_waits_for_its_units(monkeyp
         return RunResult(stage.name, night, "ran")
 
     monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
-    results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+    results = night_mod.run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
     assert [r.stage for r in results] == ["a", "b", "c"]  # in the given order
     assert order.index("c") > order.index("a")
 
@@ -355,7 +355,7 @@ def test_a_stage_working_in_the_driver_is_not_given_company(monkeypatch):
         return RunResult(stage.name, night, "ran")
 
     monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
-    night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+    night_mod.run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
     assert log == [("start", "a"), ("end", "a"), ("start", "b"), ("end", "b"),
                    ("start", "c"), ("end", "c")]
 
@@ -367,7 +367,7 @@ def test_without_a_cluster_stages_run_one_after_the_other(monkeypatch):
     seen = []
     monkeypatch.setattr(night_mod, "run_stage", lambda stage, archive, night, **kw: (
         seen.append(stage.name) or RunResult(stage.name, night, "ran")))
-    night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, None, None)
+    night_mod.run_stages(None, NIGHT, _stub_stages(), {}, False, None, None)
     assert seen == ["a", "b", "c"]
 
 
@@ -385,7 +385,7 @@ def test_a_failing_stage_stops_the_stages_that_depend_on_it(monkeypatch):
 
     monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
     with pytest.raises(ValueError, match="a breaks"):
-        night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+        night_mod.run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
     assert "c" not in seen
 
 
@@ -465,7 +465,7 @@ def test_a_stage_may_start_once_the_outputs_it_reads_are_written(monkeypatch):
         return RunResult(stage.name, night, "ran")
 
     monkeypatch.setattr(night_mod, "run_stage", fake_run_stage)
-    results = night_mod._run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
+    results = night_mod.run_stages(None, NIGHT, _stub_stages(), {}, False, _TWO, None)
     assert [r.stage for r in results] == ["a", "b", "c"]
 
 
