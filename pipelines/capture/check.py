@@ -42,7 +42,7 @@ from .config import ConfigError, StationConfig, read_station_config
 from .gps import GpsReceiver
 from .nexstar import MountError, NexStar
 from .ports import Link, PortError
-from .session import _default_opener, plan_slots
+from .session import default_opener, plan_slots
 from .trigger import CameraTrigger, idle_lines
 
 __all__ = ["Finding", "CheckReport", "check_station", "check_config_file"]
@@ -103,7 +103,7 @@ def _free_bytes(path: Path, disk_usage: Callable) -> tuple[Path, int]:
 
 def check_station(config: StationConfig, *, archive: Archive, night: str | None = None,
                   station: str | None = None, clock: Clock,
-                  opener: Callable[[str, int], object] = _default_opener,
+                  opener: Callable[[str, int], object] = default_opener,
                   disk_usage: Callable = shutil.disk_usage, listen_s: float = 5.0,
                   catalog_file: str | os.PathLike | None = None,
                   report: CheckReport | None = None) -> CheckReport:

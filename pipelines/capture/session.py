@@ -88,7 +88,8 @@ class _Stop(Exception):
     pass
 
 
-def _default_opener(url: str, baudrate: int, lines: dict[str, bool] | None = None):
+def default_opener(url: str, baudrate: int, lines: dict[str, bool] | None = None):
+    """A device's serial port, as the capture opens it unless given an opener (non-blocking)."""
     return open_serial(url, baudrate, timeout=0.0, lines=lines)
 
 
@@ -104,7 +105,7 @@ class CaptureSession:
     """
 
     def __init__(self, archive: Archive, night: str, station: str, config: StationConfig, *,
-                 clock: Clock, opener: Callable[[str, int], object] = _default_opener,
+                 clock: Clock, opener: Callable[[str, int], object] = default_opener,
                  disk_usage: Callable[[Path], tuple] = shutil.disk_usage,
                  manifest: NightManifest | None = None):
         if config.station is not None and config.station != station:
