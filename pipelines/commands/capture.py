@@ -133,7 +133,8 @@ def _check(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
-def register(subparsers) -> None:
+def _register_capture(subparsers) -> None:
+    """``skyrange capture``: a station's night on its devices or the simulated rig."""
     p = subparsers.add_parser(
         "capture", help="capture a station's night: GPS-timed triggers, mount, tether folder",
         description="Loads the schedule (the night manifest's, or the config's), slews, waits "
@@ -156,6 +157,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_capture)
 
+
+def _register_rehearse(subparsers) -> None:
+    """``skyrange rehearse``: both stations of a night on simulated rigs."""
     p = subparsers.add_parser(
         "rehearse", help="rehearse a night: both stations captured by simulated rigs",
         description="Plans the night with the simulator (manifest, element sets, star catalog), "
@@ -182,6 +186,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_rehearse)
 
+
+def _register_check(subparsers) -> None:
+    """``skyrange check``: a station before the night."""
     p = subparsers.add_parser(
         "check", help="before a night: config, devices, GPS fix and time, disk, catalog",
         description="Checks a station before the night and says each problem in plain words: "
@@ -206,6 +213,9 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_check)
 
+
+def _register_merge(subparsers) -> None:
+    """``skyrange merge``: a station's archive into the night."""
     p = subparsers.add_parser(
         "merge", help="merge a station's archive into the night (hashes verified, nothing "
                       "overwritten)",
@@ -222,3 +232,11 @@ def register(subparsers) -> None:
     p.add_argument("--dry-run", action="store_true", help="report what would be merged")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_merge)
+
+
+def register(subparsers) -> None:
+    """The station commands, in this order in the help: capture, rehearse, check, merge."""
+    _register_capture(subparsers)
+    _register_rehearse(subparsers)
+    _register_check(subparsers)
+    _register_merge(subparsers)
