@@ -12,7 +12,7 @@ from astropy.time import Time
 from pipelines.cli import main
 from pipelines.simulate import PassSpec, get_scenario, simulate_night
 from pipelines.simulate.elements import element_set_through
-from pipelines.simulate.night import _Night
+from pipelines.simulate.plan import NightPlan
 from schemas import Archive, read_raw_frame, read_table
 
 
@@ -64,7 +64,7 @@ def test_catalog_file_stops_at_magnitude_12_while_images_go_deeper(small_night):
     archive, night = small_night
     cat = read_table("star_catalog", archive.path("star_catalog", night=night)).to_pandas()
     assert cat.mag.max() <= 12.0
-    plan = _Night(get_scenario("small"), 1, None)
+    plan = NightPlan(get_scenario("small"), 1, None)
     stars = plan.region_stars["SAO54449"]
     assert stars.mag.max() > 13.8
     counts = np.histogram(stars.mag, bins=[10, 11, 12, 13, 14])[0]
@@ -152,7 +152,7 @@ def test_builtin_paper_passes_are_the_papers_table_2(testdata):
 
 
 def test_real_element_sets_cross_the_fields_of_table_2(testdata):
-    plan = _Night(get_scenario("paper"), 0, testdata / "tle_2012-10-22_gnss_molniya.txt")
+    plan = NightPlan(get_scenario("paper"), 0, testdata / "tle_2012-10-22_gnss_molniya.txt")
     table = pd.read_csv(testdata / "paper_table2_observations.csv")
     for (ra, dec), row in zip(plan.pass_centres, table.itertuples(), strict=True):
         assert abs(ra - row.mid_ra_deg) * np.cos(np.radians(dec)) < 0.05

@@ -17,7 +17,7 @@ from geometry import (
     star_unit_vectors_itrs,
 )
 from pipelines.simulate import get_scenario
-from pipelines.simulate.night import _Night
+from pipelines.simulate.plan import NightPlan
 from schemas import read_raw_frame, read_table
 
 
@@ -91,7 +91,7 @@ def test_rendered_stars_land_where_the_geometry_says(small_night):
     archive, night = small_night
     frames, _ = _truth(archive, night)
     manifest, stations = _stations(archive, night)
-    plan = _Night(get_scenario("small"), 1, None)
+    plan = NightPlan(get_scenario("small"), 1, None)
     errors = []
     for frame_id in ["feleacu-00002", "marisel-00005", "feleacu-00007"]:
         fr = frames.set_index("frame_id").loc[frame_id]
@@ -176,7 +176,7 @@ def test_pair_frames_share_their_nominal_exposure_times(small_night):
 def test_mount_slips_persist_from_frame_to_frame():
     sc = get_scenario("small").with_(jump_probability=0.3, jump_px=40.0, jitter_px=0.0,
                                      drift_px_per_min=0.0)
-    plan = _Night(sc, 4, None)
+    plan = NightPlan(sc, 4, None)
     offsets = np.array([plan.offset(0, "SAO54449", k, 0.0) for k in range(len(plan.starts))])
     steps = np.hypot(*np.diff(offsets, axis=0).T)
     assert np.sum(steps > 1e-9) >= 1  # some slips happened

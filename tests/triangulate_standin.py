@@ -33,7 +33,7 @@ def simulate_truth_only(archive: Archive, scenario, *, seed: int, night: str,
                         tle_path=None) -> None:
     """simulate_night without rendering the frames (truth, manifest and TLEs only), plus the
     ``pairs`` table the pairing stage would make from the frames' mid-exposures."""
-    with mock.patch("pipelines.simulate.night._write_frames", lambda jobs, workers: None):
+    with mock.patch("pipelines.simulate.night.write_frames", lambda jobs, workers: None):
         simulate_night(archive, scenario, seed=seed, tle_path=tle_path, night=night)
     write_standin_pairs(archive, night)
 
