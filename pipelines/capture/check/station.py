@@ -13,7 +13,7 @@ from schemas import Archive, ContractError
 
 from ..clock import Clock
 from ..config import ConfigError, StationConfig, read_station_config
-from ..session import _default_opener
+from ..session import default_opener
 from ..slots import plan_slots
 from .devices import check_devices
 from .night import check_catalog, check_disk, check_schedule, check_tether
@@ -24,7 +24,7 @@ __all__ = ["check_station", "check_config_file", "check_simulated"]
 
 def check_station(config: StationConfig, *, archive: Archive, night: str | None = None,
                   station: str | None = None, clock: Clock,
-                  opener: Callable[[str, int], object] = _default_opener,
+                  opener: Callable[[str, int], object] = default_opener,
                   disk_usage: Callable = shutil.disk_usage, listen_s: float = 5.0,
                   catalog_file: str | os.PathLike | None = None,
                   report: CheckReport | None = None) -> CheckReport:
