@@ -22,8 +22,9 @@ def with_plan(page: str, windows: pd.DataFrame | None, chart_png: bytes | None) 
         return page
     parts = ["<h2>Plan of the night (skyrange plan)</h2>"]
     if windows is not None:
-        parts.append(f"<p>{windows.object_id.nunique()} objects planned in "
-                     f"{windows.visit.nunique()} visits.</p>")
+        n_obj, n_vis = windows.object_id.nunique(), windows.visit.nunique()
+        parts.append(f"<p>{n_obj} object{'s' * (n_obj != 1)} planned in {n_vis} "
+                     f"visit{'s' * (n_vis != 1)}.</p>")
         parts.append(table_html(windows[_SHOWN]))
     if chart_png is not None:
         src = "data:image/png;base64," + base64.b64encode(chart_png).decode("ascii")
