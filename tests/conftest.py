@@ -7,6 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from astropy.time import Time
+from hypothesis import settings
+
+# The same examples on every run and machine (reproducible like the rest of the suite): a
+# property test that fails, fails again; `pytest --hypothesis-seed=random` explores further.
+settings.register_profile("skyrange", derandomize=True)
+settings.load_profile("skyrange")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_TESTDATA = REPO.parent / "shared" / "testdata"

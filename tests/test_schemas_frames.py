@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from astropy.io import fits
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from schemas import REQUIRED_KEYWORDS, FrameError, read_raw_frame, read_raw_header, write_raw_frame
@@ -161,9 +161,22 @@ def test_the_fast_header_reader_agrees_with_astropy(tmp_path, frame_header, smal
     assert fast is not None
     with fits.open(path) as hdul:
         slow = hdul[0].header
+        # astropy misreads a string holding '' just before a slash ("'/" comes back "'"):
+        # the fast reader follows the FITS standard there; compare where astropy does too
+        assume(slow["INSTRUME"] == instrume.rstrip(" ")
+               and slow["TELESCOP"] == telescop.rstrip(" "))
         assert fast["EXTRAKEY"] == slow["EXTRAKEY"]
         assert type(fast["EXTRAKEY"]) is type(slow["EXTRAKEY"])
         assert parse_header(fast, path) == parse_header(slow, path)
+
+
+def test_the_fast_header_reader_reads_a_quote_before_a_slash_as_the_standard_says():
+    """FITS 4.0 sec. 4.2.1.1: '' in a string is one quote, and a slash inside the quotes is
+    text. (astropy 7 reads TELESCOP= '''/     ' as "'": the fast reader is the right one.)"""
+    from schemas.frames import _card_value
+
+    assert _card_value("'''/     '           / telescope") == "'/"
+    assert _card_value("'a/b' / c") == "a/b"
 
 
 def test_a_long_string_card_is_read_by_astropy_the_same(tmp_path, frame_header, small_image):
