@@ -21,7 +21,6 @@ import pytest
 from astropy.io import fits
 from astropy.wcs import WCS
 
-from algorithms.astrometry import blind
 from algorithms.astrometry.asterism import extract_sources
 from algorithms.astrometry.blind import (
     BlindSolution,
@@ -274,7 +273,7 @@ def test_save_replaces_a_file_whole_and_leaves_no_temporary(tmp_path, monkeypatc
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(blind.np, "savez", broken)
+    monkeypatch.setattr(np, "savez", broken)
     with pytest.raises(OSError):
         index.save(path)
     assert PatternIndex.load(path).key == index.key and os.listdir(tmp_path) == ["index.npz"]
