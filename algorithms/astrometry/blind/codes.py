@@ -52,10 +52,13 @@ def apply_symmetry(order, zc, zd, s_ab, s_conj, s_cd):
 
 
 def quad_code(zc, zd) -> np.ndarray:
+    """The code (..., 4) of complex positions zC, zD: (Re zC, Im zC, Re zD, Im zD)."""
     return np.stack([zc.real, zc.imag, zd.real, zd.imag], axis=-1)
 
 
 def canonical_code(order, zc, zd):
+    """Vertex order and code of each quad in its canonical form (A/B, mirror and C/D
+    choices of the package docstring)."""
     s_ab = (zc + zd).real > 1.0
     zc1, zd1 = np.where(s_ab, 1.0 - zc, zc), np.where(s_ab, 1.0 - zd, zd)
     s_conj = (zc1 + zd1).imag < 0.0
@@ -86,18 +89,22 @@ def code_variants(order, zc, zd, margin: float):
 
 
 def code_cells(code: np.ndarray, q: float) -> np.ndarray:
+    """Integer cell (..., 4) of codes on a grid of step ``q``."""
     return np.floor((code + _CODE_OFFSET) / q).astype(np.int64)
 
 
 def n_code_bins(code_tol: float) -> int:
+    """Cells per code axis for cells of ``code_tol`` (with one spare either side)."""
     return int(np.ceil(_CODE_SPAN / code_tol)) + 2
 
 
 def key_dtype(nb: int):
+    """Smallest integer type holding the cell keys of ``nb`` cells per axis."""
     return np.int32 if nb ** 4 < 2 ** 31 else np.int64
 
 
 def cell_key(cells: np.ndarray, nb: int) -> np.ndarray:
+    """One integer key per code cell (..., 4), ``nb`` cells per axis (clipped to the grid)."""
     c = np.clip(cells, 0, nb - 1)
     return (((c[..., 0] * nb + c[..., 1]) * nb + c[..., 2]) * nb + c[..., 3]).astype(
         key_dtype(nb))

@@ -73,7 +73,7 @@ def index_key(ra_deg, dec_deg, mag, *, fov_deg: tuple[float, float], **params) -
 
 @dataclass(frozen=True, eq=False)
 class PatternIndex:
-    """Quads of a catalog's brightest stars under their codes (see the module docstring).
+    """Quads of a catalog's brightest stars under their codes (see the package docstring).
 
     Attributes
     ----------

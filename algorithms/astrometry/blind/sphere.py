@@ -8,15 +8,19 @@ from geometry.sky import radec_to_unit
 
 
 def unit_vectors_deg(ra_deg, dec_deg) -> np.ndarray:
+    """ICRS unit vectors (..., 3) of places in degrees."""
     return radec_to_unit(np.radians(np.asarray(ra_deg, float)),
                          np.radians(np.asarray(dec_deg, float)))
 
 
 def chord(angle_rad):
+    """Chord length on the unit sphere of an angle (radians): the distance a k-d tree of unit
+    vectors compares."""
     return 2.0 * np.sin(0.5 * np.asarray(angle_rad, float))
 
 
 def normalize(v):
+    """Vectors ``v`` (..., 3) scaled to unit length."""
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
