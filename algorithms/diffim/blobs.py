@@ -92,6 +92,39 @@ def _group_sum(g, values, n):
     return np.bincount(g, weights=values, minlength=n)
 
 
+def _principal_axis(g, dx, dy, n, G: int):
+    """Each object's principal axis from its pixels' offsets (dx, dy) from its mean: its angle,
+    minor second moment, direction cosines and the extreme projections on it."""
+    cxx = _group_sum(g, dx * dx, G) / n
+    cyy = _group_sum(g, dy * dy, G) / n
+    cxy = _group_sum(g, dx * dy, G) / n
+    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+    half = 0.5 * (cxx + cyy)
+    rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
+    lam_minor = np.clip(half - rad, 0.0, None)
+    ct, st = np.cos(theta), np.sin(theta)
+    t = dx * ct[g] + dy * st[g]
+    tmin = np.full(G, np.inf)
+    tmax = np.full(G, -np.inf)
+    np.minimum.at(tmin, g, t)
+    np.maximum.at(tmax, g, t)
+    return theta, lam_minor, ct, st, tmin, tmax
+
+
+def _bounding_boxes(g, xs, ys, G: int):
+    """Each object's inclusive pixel bounding box (x0, y0, x1, y1)."""
+    bx0 = np.full(G, np.iinfo(np.int64).max)
+    by0 = bx0.copy()
+    bx1 = np.full(G, np.iinfo(np.int64).min)
+    by1 = bx1.copy()
+    xi, yi = np.asarray(xs, np.int64), np.asarray(ys, np.int64)
+    np.minimum.at(bx0, g, xi)
+    np.minimum.at(by0, g, yi)
+    np.maximum.at(bx1, g, xi)
+    np.maximum.at(by1, g, yi)
+    return bx0, by0, bx1, by1
+
+
 def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.ndarray,
                     fragments: np.ndarray, near_edge: np.ndarray,
                     tentative: np.ndarray | None = None) -> pd.DataFrame:
@@ -137,30 +170,10 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
     xw = np.where(sw > 0, _group_sum(g, w * x, G) / sw_safe, mx)
     yw = np.where(sw > 0, _group_sum(g, w * y, G) / sw_safe, my)
     dx, dy = x - mx[g], y - my[g]
-    cxx = _group_sum(g, dx * dx, G) / n
-    cyy = _group_sum(g, dy * dy, G) / n
-    cxy = _group_sum(g, dx * dy, G) / n
-    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
-    half = 0.5 * (cxx + cyy)
-    rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
-    lam_minor = np.clip(half - rad, 0.0, None)
-    ct, st = np.cos(theta), np.sin(theta)
-    t = dx * ct[g] + dy * st[g]
-    tmin = np.full(G, np.inf)
-    tmax = np.full(G, -np.inf)
-    np.minimum.at(tmin, g, t)
-    np.maximum.at(tmax, g, t)
+    theta, lam_minor, ct, st, tmin, tmax = _principal_axis(g, dx, dy, n, G)
     peak = np.full(G, -np.inf)
     np.maximum.at(peak, g, d)
-    bx0 = np.full(G, np.iinfo(np.int64).max)
-    by0 = bx0.copy()
-    bx1 = np.full(G, np.iinfo(np.int64).min)
-    by1 = bx1.copy()
-    xi, yi = np.asarray(xs, np.int64), np.asarray(ys, np.int64)
-    np.minimum.at(bx0, g, xi)
-    np.minimum.at(by0, g, yi)
-    np.maximum.at(bx1, g, xi)
-    np.maximum.at(by1, g, yi)
+    bx0, by0, bx1, by1 = _bounding_boxes(g, xs, ys, G)
     edge = np.bincount(g, weights=np.asarray(near_edge, float), minlength=G) > 0
     tent = (np.bincount(g, weights=np.asarray(tentative, float), minlength=G) > 0
             if tentative is not None else np.zeros(G, bool))

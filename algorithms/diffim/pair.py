@@ -121,69 +121,93 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
         problem = why = None
 
     if cfg.mode == "stereo":
-        if pair.get("status") != "paired" or not both:
-            return fail("not_paired", f"pairing status {pair.get('status')!r}: "
-                                      f"{pair.get('reason') or 'no second frame'}")
-        for side in ("left", "right"):
-            if not inp.calibrated[side][0]:
-                return fail("calibration_failed", f"{side} frame {frames[side]}: "
-                                                  f"{inp.calibrated[side][1]}")
-        for side in ("left", "right"):
-            if inp.images[side] is None:
-                return fail("frame_error", f"{side} frame {frames[side]}: {inp.errors[side]}")
-        if problem:
-            return fail(problem, why)
-        L, R = inp.images["left"], inp.images["right"]
-        if L.shape != R.shape and not cfg.allow_size_mismatch:
-            return fail("size_mismatch", f"left frame {L.shape[1]}x{L.shape[0]} px, right "
-                                         f"frame {R.shape[1]}x{R.shape[0]} px")
-        if L.dtype != R.dtype:
-            common = np.result_type(L.dtype, R.dtype, np.float32)
-            L, R = L.astype(common), R.astype(common)
-        lr = reg.transform.matrix
-        rl = reg.transform.inverse().matrix
-        for side, fg, other, m in (("left", L, R, lr), ("right", R, L, rl)):
-            p = _side_params(cfg, inp, side)
-            bg, region = stereo_background(other, m, fg.shape, p)
-            results[side] = detect_side(fg, bg, region, p, **kw)
+        failure = _stereo_sides(inp, cfg, frames, both, reg, problem, why, kw, results)
+        if failure:
+            return fail(*failure)
     else:
-        reasons = []
-        for side in ("left", "right"):
-            fid = frames[side]
-            if fid is None:
-                continue
-            if inp.images[side] is None:
-                reasons.append(f"{side} frame {fid}: {inp.errors[side]}")
-                continue
-            if not inp.calibrated[side][0]:
-                reasons.append(f"{side} frame {fid}: {inp.calibrated[side][1]}")
-                continue
-            fg = inp.images[side]
-            history, skipped = [], []
-            for k, (hid, himg) in enumerate(inp.history.get(side, [])):
-                hreg, hprob, hwhy = _register(inp.stars, fid, hid, cfg)
-                if hprob or himg is None:
-                    skipped.append(f"{hid} ({hwhy or 'unreadable'})")
-                    continue
-                weight = cfg.history_alpha * (1.0 - cfg.history_alpha) ** k
-                history.append((himg, hreg.transform.matrix, weight))
-            if not history:
-                reasons.append(f"{side} frame {fid}: no usable earlier frame"
-                               + (f" ({'; '.join(skipped)})" if skipped else ""))
-                continue
-            p = _side_params(cfg, inp, side)
-            bg, region = running_background(history, fg.shape, fg.dtype, p,
-                                            cfg.history_combine)
-            results[side] = detect_side(fg, bg, region, p, **kw)
+        reasons = _history_sides(inp, cfg, frames, kw, results)
         if not results:
             return fail("no_history", "; ".join(reasons) or "no frame")
         if reasons:
             row.update(status="partial", reason="; ".join(reasons))
+    return _pair_tables(row, results, pair["pair_id"], frames, cfg)
 
+
+def _stereo_sides(inp: PairInputs, cfg: DifferenceConfig, frames: dict, both: bool, reg,
+                  problem, why, kw: dict, results: dict) -> tuple[str, str] | None:
+    """Detect both sides of a stereo pair, each against the other warped onto it (into
+    ``results``); returns (status, reason) if the pair cannot be differenced."""
+    if inp.pair.get("status") != "paired" or not both:
+        return ("not_paired", f"pairing status {inp.pair.get('status')!r}: "
+                              f"{inp.pair.get('reason') or 'no second frame'}")
+    for side in ("left", "right"):
+        if not inp.calibrated[side][0]:
+            return ("calibration_failed", f"{side} frame {frames[side]}: "
+                                          f"{inp.calibrated[side][1]}")
+    for side in ("left", "right"):
+        if inp.images[side] is None:
+            return ("frame_error", f"{side} frame {frames[side]}: {inp.errors[side]}")
+    if problem:
+        return (problem, why)
+    L, R = inp.images["left"], inp.images["right"]
+    if L.shape != R.shape and not cfg.allow_size_mismatch:
+        return ("size_mismatch", f"left frame {L.shape[1]}x{L.shape[0]} px, right "
+                                 f"frame {R.shape[1]}x{R.shape[0]} px")
+    if L.dtype != R.dtype:
+        common = np.result_type(L.dtype, R.dtype, np.float32)
+        L, R = L.astype(common), R.astype(common)
+    lr = reg.transform.matrix
+    rl = reg.transform.inverse().matrix
+    for side, fg, other, m in (("left", L, R, lr), ("right", R, L, rl)):
+        p = _side_params(cfg, inp, side)
+        bg, region = stereo_background(other, m, fg.shape, p)
+        results[side] = detect_side(fg, bg, region, p, **kw)
+    return None
+
+
+def _history_sides(inp: PairInputs, cfg: DifferenceConfig, frames: dict, kw: dict,
+                   results: dict) -> list[str]:
+    """Detect each side against this station's earlier frames (into ``results``); returns
+    why a side could not be differenced."""
+    reasons = []
+    for side in ("left", "right"):
+        fid = frames[side]
+        if fid is None:
+            continue
+        if inp.images[side] is None:
+            reasons.append(f"{side} frame {fid}: {inp.errors[side]}")
+            continue
+        if not inp.calibrated[side][0]:
+            reasons.append(f"{side} frame {fid}: {inp.calibrated[side][1]}")
+            continue
+        fg = inp.images[side]
+        history, skipped = [], []
+        for k, (hid, himg) in enumerate(inp.history.get(side, [])):
+            hreg, hprob, hwhy = _register(inp.stars, fid, hid, cfg)
+            if hprob or himg is None:
+                skipped.append(f"{hid} ({hwhy or 'unreadable'})")
+                continue
+            weight = cfg.history_alpha * (1.0 - cfg.history_alpha) ** k
+            history.append((himg, hreg.transform.matrix, weight))
+        if not history:
+            reasons.append(f"{side} frame {fid}: no usable earlier frame"
+                           + (f" ({'; '.join(skipped)})" if skipped else ""))
+            continue
+        p = _side_params(cfg, inp, side)
+        bg, region = running_background(history, fg.shape, fg.dtype, p,
+                                        cfg.history_combine)
+        results[side] = detect_side(fg, bg, region, p, **kw)
+    return reasons
+
+
+def _pair_tables(row: dict, results: dict, pair_id: str, frames: dict, cfg: DifferenceConfig
+                 ) -> tuple[dict, pd.DataFrame, dict]:
+    """The pair's row, its candidates and details, once its sides are detected; a side with
+    too many candidates marks the pair for the rematch stage instead."""
     tables = []
     for side, res in results.items():
         row[f"n_{side}"] = len(res.objects)
-        tables.append(_candidates(res.objects, pair["pair_id"], side, frames[side]))
+        tables.append(_candidates(res.objects, pair_id, side, frames[side]))
     crowded = {s: len(r.objects) for s, r in results.items()
                if len(r.objects) > cfg.max_candidates}
     if crowded:

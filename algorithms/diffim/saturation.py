@@ -57,7 +57,7 @@ from scipy.spatial import cKDTree
 
 from .blobs import group_fragments, label_pixels
 from .config import DifferenceConfig
-from .detect import disc
+from .saturation_geometry import background_max, component_moments, densest_pixels
 
 __all__ = ["SaturatedStars", "find_saturated"]
 
@@ -120,7 +120,7 @@ class SaturatedStars:
         out = np.full(G, -1, np.int64)
         if len(self) == 0:
             return out
-        mx, my, theta, elongated = _moments(xs, ys, g, G)
+        mx, my, theta, elongated = component_moments(xs, ys, g, G)
         # which star each component starts at: its pixels' nearest saturated pixels
         hit, star = self._starts(xs, ys)
         for comp, k in sorted(set(zip(g[hit].tolist(), star[hit].tolist(), strict=True))):
@@ -248,10 +248,30 @@ class SaturatedStars:
             return rescued, links
         G = int(g.max()) + 1
         size = np.bincount(g, minlength=G)
-        mx, my, theta, elongated = _moments(xs, ys, g, G)
+        mx, my, theta, elongated = component_moments(xs, ys, g, G)
         small = ~big & (size[g] >= max(int(fragment_px), 1))
         small_tree = cKDTree(np.column_stack([xs[small], ys[small]])) if small.any() else None
         small_idx = np.flatnonzero(small)
+        far = self._far_halves(xs, ys, g, big, star_of, elongated)
+        for comp in radial.tolist():
+            k = int(star_of[comp])
+            mine = g == comp
+            # beside the star: the piece and the remnants the size filter dropped
+            if small_tree is not None:
+                union = self._beside(xs, ys, g, mine, k, small_tree, small_idx, merge_px)
+                if union is not None:
+                    rescued |= union
+                    continue
+            # across the star: the far half of the same streak
+            other = self._across_half(comp, k, far.get(k, []), mx, my, theta, along_tol_px,
+                                      along_turn_deg)
+            if other is not None:
+                rescued |= mine
+                links.append((comp, other))
+        return rescued, links
+
+    def _far_halves(self, xs, ys, g, big, star_of, elongated) -> dict:
+        """Per star: the kept, elongated big components that start at it (far halves)."""
         # kept big components that start at a star: candidate far halves
         kept = big & (star_of[g] < 0)
         hit, star = self._starts(xs, ys)
@@ -260,41 +280,43 @@ class SaturatedStars:
                                       strict=True))):
             if elongated[comp]:
                 far.setdefault(k, []).append(comp)
-        for comp in radial.tolist():
-            k = int(star_of[comp])
-            mine = g == comp
-            # beside the star: the piece and the remnants the size filter dropped
-            if small_tree is not None:
-                near = small_tree.query_ball_point(
-                    np.column_stack([xs[mine], ys[mine]]), float(merge_px))
-                frag = np.unique(g[small_idx[np.unique(np.concatenate(
-                    [np.asarray(n, np.int64) for n in near]))]]) if len(near) else []
-                if len(frag):
-                    union = mine | np.isin(g, frag)
-                    ux, uy = xs[union], ys[union]
-                    one = np.zeros(len(ux), np.int64)
-                    umx, umy, uth, uel = _moments(ux, uy, one, 1)
-                    if uel[0] and self._across(k, umx[0], umy[0], uth[0]) > (
-                            self.radius[k] + self.radial_tol_px):
-                        rescued |= union
-                        continue
-            # across the star: the far half of the same streak
-            for other in far.get(k, []):
-                side_a = ((mx[comp] - self.centre[k, 0]) * np.cos(theta[other])
-                          + (my[comp] - self.centre[k, 1]) * np.sin(theta[other]))
-                side_b = ((mx[other] - self.centre[k, 0]) * np.cos(theta[other])
-                          + (my[other] - self.centre[k, 1]) * np.sin(theta[other]))
-                off = abs((mx[comp] - mx[other]) * np.sin(theta[other])
-                          - (my[comp] - my[other]) * np.cos(theta[other]))
-                turn = abs(np.sin(theta[comp] - theta[other]))
-                through = self._across(k, mx[other], my[other], theta[other]) <= (
-                    self.radius[k] + self.radial_tol_px)
-                if (side_a * side_b < 0 and off <= along_tol_px and through
-                        and turn <= np.sin(np.radians(along_turn_deg))):
-                    rescued |= mine
-                    links.append((comp, other))
-                    break
-        return rescued, links
+        return far
+
+    def _beside(self, xs, ys, g, mine, k: int, small_tree, small_idx, merge_px: float):
+        """The piece ``mine`` of star ``k``'s zone with the dropped fragments within
+        ``merge_px`` of it, if together they make a streak that misses the core; else None."""
+        near = small_tree.query_ball_point(
+            np.column_stack([xs[mine], ys[mine]]), float(merge_px))
+        frag = np.unique(g[small_idx[np.unique(np.concatenate(
+            [np.asarray(n, np.int64) for n in near]))]]) if len(near) else []
+        if len(frag):
+            union = mine | np.isin(g, frag)
+            ux, uy = xs[union], ys[union]
+            one = np.zeros(len(ux), np.int64)
+            umx, umy, uth, uel = component_moments(ux, uy, one, 1)
+            if uel[0] and self._across(k, umx[0], umy[0], uth[0]) > (
+                    self.radius[k] + self.radial_tol_px):
+                return union
+        return None
+
+    def _across_half(self, comp: int, k: int, far: list, mx, my, theta, along_tol_px: float,
+                     along_turn_deg: float):
+        """The far half (a component of ``far``) of the streak whose piece ``comp`` crosses
+        star ``k``, or None."""
+        for other in far:
+            side_a = ((mx[comp] - self.centre[k, 0]) * np.cos(theta[other])
+                      + (my[comp] - self.centre[k, 1]) * np.sin(theta[other]))
+            side_b = ((mx[other] - self.centre[k, 0]) * np.cos(theta[other])
+                      + (my[other] - self.centre[k, 1]) * np.sin(theta[other]))
+            off = abs((mx[comp] - mx[other]) * np.sin(theta[other])
+                      - (my[comp] - my[other]) * np.cos(theta[other]))
+            turn = abs(np.sin(theta[comp] - theta[other]))
+            through = self._across(k, mx[other], my[other], theta[other]) <= (
+                self.radius[k] + self.radial_tol_px)
+            if (side_a * side_b < 0 and off <= along_tol_px and through
+                    and turn <= np.sin(np.radians(along_turn_deg))):
+                return other
+        return None
 
     def _flat(self, xs, ys, g, comp: int, k: int, values) -> bool:
         """Is component ``comp`` as bright far from star ``k`` as near it (a streak)?"""
@@ -313,47 +335,6 @@ class SaturatedStars:
 
 _SPIKE_MIN_PX = 10  # see SaturatedStars.spike_pixels
 _SPIKE_MIN_LEN = 4.0
-
-
-def _moments(xs, ys, g, G):
-    """Per component: pixel mean, principal axis angle, and elongated (major second moment
-    over four times the minor)."""
-    n = np.maximum(np.bincount(g, minlength=G), 1).astype(float)  # labels may have gaps
-    mx = np.bincount(g, xs, G) / n
-    my = np.bincount(g, ys, G) / n
-    dx, dy = xs - mx[g], ys - my[g]
-    cxx = np.bincount(g, dx * dx, G) / n
-    cyy = np.bincount(g, dy * dy, G) / n
-    cxy = np.bincount(g, dx * dy, G) / n
-    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
-    half = 0.5 * (cxx + cyy)
-    rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
-    elongated = (half + rad) > 4.0 * np.clip(half - rad, 0, None)
-    return mx, my, theta, elongated
-
-
-def _densest(xs: np.ndarray, ys: np.ndarray, group: np.ndarray, K: int) -> np.ndarray:
-    """Per group: the index of its pixel with the most saturated pixels within 2 px (the
-    core of a star; the first such pixel in row-major order on ties)."""
-    pts = np.column_stack([xs, ys]).astype(float)
-    dens = cKDTree(pts).query_ball_point(pts, 2.0, return_length=True).astype(np.int64)
-    order = np.lexsort((np.arange(len(xs)), -dens, group))  # by group, densest first
-    first = np.ones(len(order), bool)
-    first[1:] = group[order][1:] != group[order][:-1]
-    out = np.zeros(K, np.int64)
-    out[group[order][first]] = order[first]
-    return out
-
-
-def _background_max(bg: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int) -> np.ndarray:
-    """The background's largest value within ``radius`` px of each pixel (xs, ys), float."""
-    h, w = bg.shape
-    dy, dx = np.nonzero(disc(int(radius)))
-    out = np.full(len(xs), -np.inf)
-    for oy, ox in zip(dy - radius, dx - radius, strict=True):
-        v = bg[np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)].astype(np.float64)
-        out = np.maximum(out, v)
-    return out
 
 
 def find_saturated(image: np.ndarray, level: float | None, params: DifferenceConfig,
@@ -391,8 +372,8 @@ def find_saturated(image: np.ndarray, level: float | None, params: DifferenceCon
     K = int(star.max()) + 1
     n_none = 0
     if background is not None and params.saturation_counterpart_frac > 0:
-        core = _densest(xs, ys, star, K)
-        peak = _background_max(background, xs[core], ys[core],
+        core = densest_pixels(xs, ys, star, K)
+        peak = background_max(background, xs[core], ys[core],
                                int(params.saturation_counterpart_px)) - bg_offset
         is_star = peak >= params.saturation_counterpart_frac * (float(level) - fg_offset)
         n_none = int((~is_star).sum())

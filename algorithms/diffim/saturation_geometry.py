@@ -1,0 +1,52 @@
+"""Shapes of pixel groups for the saturated-star filter (:mod:`.saturation`): each component's
+principal axis, each saturated group's core pixel, the background's maximum about a pixel."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .detect import disc
+
+__all__ = ["background_max", "component_moments", "densest_pixels"]
+
+
+def component_moments(xs, ys, g, G):
+    """Per component: pixel mean, principal axis angle, and elongated (major second moment
+    over four times the minor)."""
+    n = np.maximum(np.bincount(g, minlength=G), 1).astype(float)  # labels may have gaps
+    mx = np.bincount(g, xs, G) / n
+    my = np.bincount(g, ys, G) / n
+    dx, dy = xs - mx[g], ys - my[g]
+    cxx = np.bincount(g, dx * dx, G) / n
+    cyy = np.bincount(g, dy * dy, G) / n
+    cxy = np.bincount(g, dx * dy, G) / n
+    theta = 0.5 * np.arctan2(2 * cxy, cxx - cyy)
+    half = 0.5 * (cxx + cyy)
+    rad = np.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy ** 2)
+    elongated = (half + rad) > 4.0 * np.clip(half - rad, 0, None)
+    return mx, my, theta, elongated
+
+
+def densest_pixels(xs: np.ndarray, ys: np.ndarray, group: np.ndarray, K: int) -> np.ndarray:
+    """Per group: the index of its pixel with the most saturated pixels within 2 px (the
+    core of a star; the first such pixel in row-major order on ties)."""
+    pts = np.column_stack([xs, ys]).astype(float)
+    dens = cKDTree(pts).query_ball_point(pts, 2.0, return_length=True).astype(np.int64)
+    order = np.lexsort((np.arange(len(xs)), -dens, group))  # by group, densest first
+    first = np.ones(len(order), bool)
+    first[1:] = group[order][1:] != group[order][:-1]
+    out = np.zeros(K, np.int64)
+    out[group[order][first]] = order[first]
+    return out
+
+
+def background_max(bg: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int) -> np.ndarray:
+    """The background's largest value within ``radius`` px of each pixel (xs, ys), float."""
+    h, w = bg.shape
+    dy, dx = np.nonzero(disc(int(radius)))
+    out = np.full(len(xs), -np.inf)
+    for oy, ox in zip(dy - radius, dx - radius, strict=True):
+        v = bg[np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)].astype(np.float64)
+        out = np.maximum(out, v)
+    return out
