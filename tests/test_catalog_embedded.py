@@ -178,6 +178,7 @@ def test_a_cone_query_returns_the_stars_within_the_radius(provider):
     assert set(got.star_id) == set(cat.star_id[sep <= 1.5].tolist()) and len(got) > 20
 
 
+@pytest.mark.bench  # a timing: measured by `make bench`, not asserted on a shared CI machine
 def test_a_field_query_takes_a_few_milliseconds(provider):
     q = CatalogQuery(16.91, 30.5, width_deg=2.0, height_deg=1.5, mag_max=12.0,
                      epoch_jyear=2026.0)
