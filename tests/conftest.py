@@ -161,3 +161,18 @@ def standin_short_paper(tmp_path_factory):
                             fail_frames=("feleacu-00003",))
     run_products(archive, "paper-short")
     return archive, "paper-short"
+
+
+@pytest.fixture
+def no_hash_memo(monkeypatch):
+    """A fresh ``skyrange`` process's view: nothing hashed in memory; every sha256_file call
+    counted (the names of the files read to hash them)."""
+    from pipelines import provenance as prov
+
+    monkeypatch.setattr(prov, "_HASHES", {})
+    monkeypatch.setattr(prov, "_STATES", {})
+    calls = []
+    real = prov.sha256_file
+    monkeypatch.setattr(prov, "sha256_file", lambda p: calls.append(Path(p).name) or real(p))
+    return calls
+

@@ -51,17 +51,6 @@ def ran_copy(ran_night, tmp_path):
     return archive, night
 
 
-@pytest.fixture
-def fresh_process(monkeypatch):
-    """This process remembers no hash (as a new ``skyrange`` process); sha256 reads counted."""
-    monkeypatch.setattr(prov, "_HASHES", {})
-    monkeypatch.setattr(prov, "_STATES", {})
-    reads = []
-    real = prov.sha256_file
-    monkeypatch.setattr(prov, "sha256_file", lambda p: reads.append(Path(p).name) or real(p))
-    return reads
-
-
 def _run_pair(archive: Archive, night: str) -> str:
     (report,) = run_nights(archive, [night], stages=[PairStage])
     assert report.error is None, report.error
@@ -212,7 +201,7 @@ def test_run_recomputes_after_every_tampering(ran_copy, what, how, mtime):
 
 
 @pytest.mark.parametrize("memo", ["kept", "stale", "deleted", "garbage"])
-def test_a_stale_or_deleted_hash_memo_gives_the_same_decisions(ran_copy, fresh_process, memo):
+def test_a_stale_or_deleted_hash_memo_gives_the_same_decisions(ran_copy, no_hash_memo, memo):
     archive, night = ran_copy
     assert _run_pair(archive, night) == "skipped"
     memo_file = archive.root / ".skyrange" / "hashes" / f"{night}.json"
@@ -233,7 +222,7 @@ def test_a_stale_or_deleted_hash_memo_gives_the_same_decisions(ran_copy, fresh_p
     assert _run_pair(archive, night) == "skipped"
 
 
-def test_run_verify_reads_every_input_and_output_again(ran_copy, fresh_process, capsys):
+def test_run_verify_reads_every_input_and_output_again(ran_copy, no_hash_memo, capsys):
     archive, night = ran_copy
     assert _run_pair(archive, night) == "skipped"
     # a memo that vouches for a changed output (a bug, a disk's silent corruption): only
@@ -248,13 +237,13 @@ def test_run_verify_reads_every_input_and_output_again(ran_copy, fresh_process, 
     memo_file.write_text(json.dumps(memo))
     prov._HASHES.clear()
     prov._STATES.clear()
-    fresh_process.clear()
+    no_hash_memo.clear()
     assert main(["--archive", str(archive.root), "run", night, "--stage", "pair",
                  "--workers", "1", "--verify"]) == 0
     assert f"{night} pair: ran" in capsys.readouterr().out
     frames = len(list(archive.night_dir(night).glob("raw/*/*.fits")))
-    assert fresh_process.count("pairs.parquet") >= 1
-    assert sum(name.endswith(".fits") for name in fresh_process) >= frames
+    assert no_hash_memo.count("pairs.parquet") >= 1
+    assert sum(name.endswith(".fits") for name in no_hash_memo) >= frames
     assert prov.sha256_file(table) == _record(archive, night, "pair")["outputs"][0]["sha256"]
 
 

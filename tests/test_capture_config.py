@@ -48,6 +48,18 @@ timeout_s = 15
 min_free_mb = 800
 """
 
+#: one region and one scheduled window of it, as a station config may carry
+SCHEDULE = """
+[[regions]]
+id = "SAO54449"
+ra_deg = 16.9
+dec_deg = 30.5
+[[schedule]]
+region = "SAO54449"
+start_utc = "2012-10-22T22:21:00"
+end_utc = "2012-10-22T22:24:00"
+"""
+
 
 def test_an_example_config_reads_into_its_parts(tmp_path):
     p = tmp_path / "feleacu.toml"
@@ -78,16 +90,7 @@ def test_a_wrong_line_is_an_error_naming_the_table(tmp_path):
 
 def test_a_schedule_in_the_config_is_validated_like_the_manifest(tmp_path):
     p = tmp_path / "s.toml"
-    p.write_text(EXAMPLE + """
-[[regions]]
-id = "SAO54449"
-ra_deg = 16.9
-dec_deg = 30.5
-[[schedule]]
-region = "SAO54449"
-start_utc = "2012-10-22T22:21:00"
-end_utc = "2012-10-22T22:24:00"
-""")
+    p.write_text(EXAMPLE + SCHEDULE)
     c = read_station_config(p)
     assert c.regions[0].id == "SAO54449" and c.schedule[0].cadence_s == 8.0
     p.write_text(EXAMPLE + '[[schedule]]\nregion = "X"\nstart_utc = "a"\nend_utc = "b"\n')
@@ -224,15 +227,7 @@ def test_a_port_with_a_control_character_is_refused(tmp_path):
 _BASE = EXAMPLE + """
 [capture]
 poll_s = 0.05
-[[regions]]
-id = "SAO54449"
-ra_deg = 16.9
-dec_deg = 30.5
-[[schedule]]
-region = "SAO54449"
-start_utc = "2012-10-22T22:21:00"
-end_utc = "2012-10-22T22:24:00"
-"""
+""" + SCHEDULE
 
 _LEAVES = (st.booleans() | st.datetimes() | st.dates() | st.times() | st.integers()
            | st.integers(-2**70, 2**70)

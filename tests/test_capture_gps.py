@@ -7,6 +7,7 @@ import math
 import time
 
 import pytest
+from fake_link import OneLink
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -222,23 +223,6 @@ class _Port:
         return out
 
 
-class _Link:
-    generation = 0
-
-    def __init__(self, port):
-        self._port = port
-        self.failures = []
-
-    def port(self):
-        return self._port
-
-    def failed(self, exc):
-        self.failures.append(exc)
-
-    def close(self):
-        pass
-
-
 class _Clock:
     def __init__(self, t):
         self.t = t
@@ -251,7 +235,7 @@ def receiver():
     from pipelines.capture.gps import GpsReceiver
 
     port, clock = _Port(), _Clock(UTC0 + HOST_OFFSET)
-    return GpsReceiver(_Link(port), GpsConfig(pps_line=None), clock), port, clock
+    return GpsReceiver(OneLink(port, generation=0), GpsConfig(pps_line=None), clock), port, clock
 
 
 def test_a_zda_of_year_0000_is_a_bad_sentence_not_an_exception():

@@ -7,6 +7,7 @@ import os
 import sys
 
 import pytest
+from fake_link import OneLink
 
 from pipelines.capture.clock import SystemClock, VirtualClock
 from pipelines.capture.gps import GpsConfig, GpsReceiver
@@ -39,22 +40,6 @@ def test_every_operation_on_a_hung_up_port_raises_port_error(what):
         ops[what]()
     assert str(info.value)  # the message is kept
     port.close()
-
-
-class OneLink:
-    generation = 1
-
-    def __init__(self, port):
-        self._port, self.failures = port, []
-
-    def port(self):
-        return self._port
-
-    def failed(self, exc):
-        self.failures.append(exc)
-
-    def close(self):
-        pass
 
 
 def test_gps_poll_hands_an_unplug_to_its_link():

@@ -225,19 +225,6 @@ def test_a_frame_header_is_read_again_after_the_frame_is_rewritten(tmp_path, fra
     assert io.read_header(ref).ra_deg == 17.5
 
 
-@pytest.fixture
-def no_hash_memo(monkeypatch):
-    """A fresh process's view: nothing hashed in memory, every sha256_file call counted."""
-    from pipelines import provenance as prov
-
-    monkeypatch.setattr(prov, "_HASHES", {})
-    monkeypatch.setattr(prov, "_STATES", {})
-    calls = []
-    real = prov.sha256_file
-    monkeypatch.setattr(prov, "sha256_file", lambda p: calls.append(Path(p).name) or real(p))
-    return calls
-
-
 def test_a_rerun_in_a_new_process_reads_no_file_to_hash_it(archive, no_hash_memo):
     from pipelines import provenance as prov
 
