@@ -4,6 +4,7 @@ pixels through the nominal camera and the stars a search uses."""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,9 +46,14 @@ class BlindSearch:
     index: object  # blind.PatternIndex
     sky: SkyCache = field(default_factory=lambda: SkyCache())
 
+    @functools.cached_property
+    def _units(self) -> np.ndarray:
+        """ICRS unit vectors of the blind stars (up to the whole sky: computed once)."""
+        return radec_to_unit(np.radians(self.stars.ra_deg), np.radians(self.stars.dec_deg))
+
     def around(self, ra_deg: float, dec_deg: float, radius_deg: float) -> ReferenceStars:
         """The blind stars within ``radius_deg`` of a pointing."""
-        v = radec_to_unit(np.radians(self.stars.ra_deg), np.radians(self.stars.dec_deg))
+        v = self._units
         c = radec_to_unit(np.radians(ra_deg), np.radians(dec_deg))
         near = v @ c >= np.cos(np.radians(radius_deg))
         return ReferenceStars(self.stars.star_id[near], self.stars.ra_deg[near],
