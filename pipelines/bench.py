@@ -22,7 +22,6 @@ by the simulator's source, so a second benchmark starts at once.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -36,21 +35,31 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TARGETS", "run_bench", "format_bench", "cached_night"]
+__all__ = ["TARGETS", "REFERENCE", "NIGHT_PAIRS", "PAPER_S_PER_PAIR", "run_bench",
+           "cached_night"]
 
 PAPER_S_PER_PAIR = 10.0
 NIGHT_PAIRS = 1350  # a 3-hour night at the paper's cadence
 
 #: the issues' targets (s per item on one core unless said): warm star matching per frame
-#: (issue 4), differencing per pair (issue 5). Issue 8's 5 ms is for correspondence and
-#: triangulation alone, without reading the pair's tables: its own bench prints it.
+#: (issue 4), differencing per pair (issue 5); end to end per pair per core, scaling, the
+#: 1,350-pair night on 2 cores and peak memory per worker (issue 19: no higher than the
+#: 385 MiB measured before it). Issue 8's 5 ms is for correspondence and triangulation
+#: alone, without reading the pair's tables: its own bench prints it.
 TARGETS: dict[str, Any] = {
     "stages": {"calibrate": 0.05, "difference": 0.06},
-    "end_to_end_s_per_pair": 0.25,
-    "scaling_efficiency": 0.80,
-    "night_minutes": 3.0,
-    "peak_rss_mib": 1536.0,
+    "end_to_end_s_per_pair": 0.10,
+    "scaling_efficiency": 0.90,
+    # or, where the hardware itself allows less (two processes of the same work side by
+    # side, no skyrange in between), skyrange's efficiency within this of the hardware's
+    "hardware_margin": 0.05,
+    "night_minutes": 2.0,
+    "peak_rss_mib": 385.0,
 }
+
+#: the figures of the last recorded benchmark (``skyrange bench --record``), committed with
+#: the change that moved them: each new figure is printed beside its ratio to these
+REFERENCE = Path(__file__).resolve().parent.parent / "bench" / "figures.json"
 
 
 def _source_digest() -> str:
@@ -130,22 +139,44 @@ def _child(root: str, night: str, workers: int) -> dict:
             "driver_rss_mib": _peak_rss_mib(), "worker_rss_mib": worker_rss}
 
 
+def _start_child(dest: Path, night: str, workers: int) -> subprocess.Popen:
+    # one thread per process (OpenCV, BLAS): "per core" means one core, and each worker of the
+    # cluster is given one
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+           "MKL_NUM_THREADS": "1"}
+    return subprocess.Popen([sys.executable, "-m", "pipelines.bench", "--child", str(dest),
+                             night, str(workers)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _child_result(proc: subprocess.Popen, what: str) -> dict:
+    stdout, stderr = proc.communicate()
+    if proc.returncode != 0:
+        raise RuntimeError(f"benchmark run {what} failed:\n{stderr}")
+    run = json.loads(stdout.strip().splitlines()[-1])
+    if run["error"]:
+        raise RuntimeError(f"benchmark run {what}: {run['error']}")
+    return run
+
+
 def _measure(source: Path, night: str, workers: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="skyrange-bench-") as tmp:
         dest = Path(tmp) / "archive"
         shutil.copytree(source / night, dest / night)
-        # one thread per process (OpenCV, BLAS): "per core" means one core, and each worker
-        # of the cluster is given one
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-               "MKL_NUM_THREADS": "1"}
-        out = subprocess.run([sys.executable, "-m", "pipelines.bench", "--child", str(dest),
-                              night, str(workers)], capture_output=True, text=True, env=env)
-        if out.returncode != 0:
-            raise RuntimeError(f"benchmark run with {workers} workers failed:\n{out.stderr}")
-        run = json.loads(out.stdout.strip().splitlines()[-1])
-    if run["error"]:
-        raise RuntimeError(f"benchmark run with {workers} workers: {run['error']}")
-    return run
+        return _child_result(_start_child(dest, night, workers), f"with {workers} workers")
+
+
+def _measure_side_by_side(source: Path, night: str, copies: int) -> dict:
+    """What the hardware allows: ``copies`` 1-worker runs of the night at once, each on its
+    own copy, no cluster or scheduler between them; their pairs per second together."""
+    with tempfile.TemporaryDirectory(prefix="skyrange-bench-") as tmp:
+        dests = [Path(tmp) / f"archive{k}" for k in range(copies)]
+        for dest in dests:
+            shutil.copytree(source / night, dest / night)
+        procs = [_start_child(dest, night, 1) for dest in dests]
+        runs = [_child_result(p, f"{k + 1} of {copies} side by side")
+                for k, p in enumerate(procs)]
+    return {"seconds": [r["seconds"] for r in runs], "pairs": runs[0]["pairs"]}
 
 
 def _stage_medians(run: dict, pairs: int) -> dict:
@@ -167,51 +198,56 @@ def _stage_medians(run: dict, pairs: int) -> dict:
 
 def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
               workers: tuple[int, ...] = (1, 2), cache: Path | None = None,
-              repeat: int = 1, log=print) -> dict:
+              repeat: int = 1, side_by_side: bool = True, log=print) -> dict:
     """Measure; the dict is what ``skyrange bench --json`` prints.
 
     With ``repeat`` > 1 each worker count runs that many times, alternating, and the run of
     median duration stands for it (a shared or virtual machine's timings vary by 20-30 %
-    from run to run); every duration is kept under ``all_seconds``.
+    from run to run); every duration is kept under ``all_seconds``. With ``side_by_side``
+    and more than one worker, as many 1-worker runs as the most workers also run at once
+    (:func:`_measure_side_by_side`), the same number of times: the scaling the hardware
+    itself allows, against which the cluster's is judged.
     """
     root, night = cached_night(pairs, seed, scenario, cache, log=log)
+    most, least = max(workers), min(workers)
     trials: dict[str, list[dict]] = {str(n): [] for n in workers}
+    hardware: list[dict] = []
     for k in range(max(int(repeat), 1)):
+        of = f" ({k + 1} of {repeat})" if repeat > 1 else ""
         for n in workers:
-            log(f"running the night with {n} worker{'s' if n > 1 else ''}"
-                + (f" ({k + 1} of {repeat})" if repeat > 1 else "") + " ...")
+            log(f"running the night with {n} worker{'s' if n > 1 else ''}{of} ...")
             trials[str(n)].append(_measure(root, night, n))
+        if side_by_side and most > 1 and least == 1:
+            log(f"running {most} copies of the night side by side, 1 worker each{of} ...")
+            hardware.append(_measure_side_by_side(root, night, most))
     runs = {k: sorted(v, key=lambda r: r["seconds"])[(len(v) - 1) // 2]
             for k, v in trials.items()}
-    n_pairs = runs[str(min(workers))]["pairs"]
+    n_pairs = runs[str(least)]["pairs"]
     if not n_pairs:
         raise RuntimeError(f"benchmark night {night} in {root}: no stereo pairs were paired")
-    base = runs[str(min(workers))]
+    base = runs[str(least)]
     rate = {k: n_pairs / r["seconds"] for k, r in runs.items()}
-    most = str(max(workers))
-    eff = (rate[most] / (int(most) / int(min(workers)) * rate[str(min(workers))])
-           if len(runs) > 1 else None)
     # The fastest runs too, as timeit reports them: on a shared or virtual machine a slower run
     # is the machine's doing (other tenants), not the code's, and the medians of few runs of
     # each worker count can fall on a slow 1-worker and a fast 2-worker run or the reverse.
     best = {k: n_pairs / min(r["seconds"] for r in v) for k, v in trials.items()}
-    eff_best = (best[most] / (int(most) / int(min(workers)) * best[str(min(workers))])
-                if len(runs) > 1 else None)
     rss = [r["driver_rss_mib"] for r in runs.values()] + [
         w for r in runs.values() for w in r["worker_rss_mib"]]
     return {
         "scenario": scenario, "seed": seed, "pairs": n_pairs, "frame_shape": [1568, 2352],
         "stages": _stage_medians(base, n_pairs),
-        "end_to_end_s_per_pair": base["seconds"] / n_pairs * int(min(workers)),
+        "end_to_end_s_per_pair": base["seconds"] / n_pairs * least,
         "pairs_per_s": rate,
         "seconds": {k: r["seconds"] for k, r in runs.items()},
         "all_seconds": {k: [r["seconds"] for r in v] for k, v in trials.items()},
         "stage_seconds": {k: {name: st["seconds"] for name, st in r["stages"].items()}
                           for k, r in runs.items()},
-        "scaling_efficiency": eff,
+        "scaling_efficiency": _efficiency(rate, most, least),
         "pairs_per_s_best": best,
-        "scaling_efficiency_best": eff_best,
+        "scaling_efficiency_best": _efficiency(best, most, least),
+        **_hardware_figures(hardware, rate[str(least)], most),
         "cluster_start_s": {k: r["cluster_start_s"] for k, r in runs.items()},
+        "night_pairs": NIGHT_PAIRS,
         "night_minutes": {k: (NIGHT_PAIRS / v + runs[k]["cluster_start_s"]) / 60
                           for k, v in rate.items()},
         "peak_rss_mib": max(rss),
@@ -221,68 +257,23 @@ def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
     }
 
 
-def format_bench(b: dict) -> str:
-    """The figures as a table, each beside its target and the paper's 10 s per pair."""
-    t = TARGETS
-    lines = [f"night benchmark: {b['pairs']} pairs of 2352 x 1568 frames ({b['scenario']} "
-             f"scenario, seed {b['seed']})",
-             f"  {'stage':12s} {'median':>10s}  per                  target"]
-    for name, st in b["stages"].items():
-        target = t["stages"].get(name)
-        lines.append(f"  {name:12s} {st['median_s'] * 1e3:8.1f} ms  {st['per']:20s} "
-                     + (f"{target * 1e3:.0f} ms" if target else "-"))
-    e2e = b["end_to_end_s_per_pair"]
-    lines.append(f"  end to end: {e2e:.3f} s per pair per core (target "
-                 f"{t['end_to_end_s_per_pair']} s; paper {PAPER_S_PER_PAIR:.0f} s: "
-                 f"{PAPER_S_PER_PAIR / e2e:.0f}x faster)")
-    for k, v in b["pairs_per_s"].items():
-        lines.append(f"  {k} worker{'s' if k != '1' else ' '}: {v:6.2f} pairs/s "
-                     f"({b['seconds'][k]:.1f} s; cluster start {b['cluster_start_s'][k]:.1f} s "
-                     f"apart); a {NIGHT_PAIRS}-pair night: {b['night_minutes'][k]:.1f} min"
-                     + (f" (target {t['night_minutes']:.0f} min on 2 cores)" if k == "2"
-                        else ""))
-    runs = b.get("all_seconds", {})
-    if any(len(v) > 1 for v in runs.values()):
-        lines.append("  runs (the median one is shown): " + "; ".join(
-            f"{k} worker{'s' if k != '1' else ''} " + ", ".join(f"{s:.1f}" for s in v) + " s"
-            for k, v in runs.items()))
-    if b["scaling_efficiency"] is not None:
-        best = b.get("scaling_efficiency_best")
-        lines.append(f"  scaling efficiency: {b['scaling_efficiency']:.0%} of the median runs"
-                     + (f", {best:.0%} of the fastest" if best is not None and
-                        any(len(v) > 1 for v in runs.values()) else "")
-                     + f" (target {t['scaling_efficiency']:.0%})")
-    lines.append(f"  peak memory: {b['peak_rss_mib']:.0f} MiB in any process (target < "
-                 f"{t['peak_rss_mib']:.0f} MiB per worker)")
-    return "\n".join(lines)
+def _efficiency(rate: dict[str, float], most: int, least: int) -> float | None:
+    """The rate with the most workers over ``most / least`` times the rate with the least."""
+    if most == least:
+        return None
+    return rate[str(most)] / (most / least * rate[str(least)])
 
 
-def register(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="benchmark the night pipeline on a simulated "
-                                            "full-size night (1 and N workers)")
-    p.add_argument("--pairs", type=int, default=300,
-                   help="stereo pairs at most (default 300: the whole paper night, 231 pairs; "
-                        "a night's fixed costs, report and catalog, weigh as on a real night "
-                        "of ~1,350 pairs only on a long one)")
-    p.add_argument("--seed", type=int, default=11)
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--workers", default="1,2", help="worker counts, comma-separated")
-    p.add_argument("--repeat", type=int, default=3,
-                   help="runs per worker count; the median one is reported (default 3)")
-    p.add_argument("--json", action="store_true", help="print the figures as JSON")
-    p.set_defaults(func=_run_cli)
-
-
-def _run_cli(args: argparse.Namespace) -> int:
-    workers = tuple(sorted({int(w) for w in args.workers.split(",") if w.strip()}))
-    if not workers or min(workers) < 1:
-        print("--workers: give worker counts >= 1, e.g. 1,2", file=sys.stderr)
-        return 2
-    quiet = (lambda *a, **k: print(*a, **k, file=sys.stderr)) if args.json else print
-    b = run_bench(args.pairs, args.seed, args.scenario, workers, repeat=args.repeat,
-                  log=quiet)
-    print(json.dumps(b, indent=1, sort_keys=True) if args.json else format_bench(b))
-    return 0
+def _hardware_figures(hardware: list[dict], rate_1: float, copies: int) -> dict:
+    """The side-by-side runs' pairs per second (each trial: all its copies' pairs over the
+    slowest copy's time; the median trial) and that rate over ``copies`` times one worker's."""
+    if not hardware:
+        return {"hardware_pairs_per_s": None, "hardware_efficiency": None,
+                "hardware_seconds": []}
+    rates = sorted(copies * h["pairs"] / max(h["seconds"]) for h in hardware)
+    hw = rates[(len(rates) - 1) // 2]
+    return {"hardware_pairs_per_s": hw, "hardware_efficiency": hw / (copies * rate_1),
+            "hardware_seconds": [h["seconds"] for h in hardware]}
 
 
 if __name__ == "__main__":

@@ -31,6 +31,13 @@ def test_bench_json_has_the_fields_other_tools_read(bench_json):
     assert 0 < b["scaling_efficiency"] < 2
     assert 0 < b["scaling_efficiency_best"] < 2 and set(b["pairs_per_s_best"]) == {"1", "2"}
     assert b["peak_rss_mib"] > 50 and len(b["worker_rss_mib"]["2"]) == 2
+    assert b["targets"]["end_to_end_s_per_pair"] == 0.10
+
+
+def test_bench_measures_what_the_hardware_allows_side_by_side(bench_json):
+    b, _, _ = bench_json
+    assert [len(s) for s in b["hardware_seconds"]] == [2]  # two 1-worker runs at once
+    assert b["hardware_pairs_per_s"] > 0 and 0 < b["hardware_efficiency"] < 2
 
 
 def test_bench_runs_1_and_2_workers_to_the_same_detections(bench_json):

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import pytest
 
-from pipelines.bench import format_bench, run_bench
+from pipelines.bench import run_bench
+from pipelines.bench_report import format_bench, read_reference
 
 pytestmark = pytest.mark.bench
 
@@ -20,6 +21,14 @@ pytestmark = pytest.mark.bench
 @pytest.mark.parametrize("pairs", [300, 100])
 def test_bench_night_end_to_end(pairs):
     b = run_bench(pairs, seed=11, scenario="paper", workers=(1, 2), repeat=3)
-    print("\n" + format_bench(b))
+    print("\n" + format_bench(b, read_reference()))
     assert b["pairs"] >= 100
     assert b["detections"]["1"] == b["detections"]["2"]
+
+
+def test_bench_a_3_hour_night_of_1350_pairs_on_2_workers():
+    """Issue 19: a real night's length (3 hours at the paper's 8 s cadence), on 2 cores."""
+    b = run_bench(1350, seed=11, scenario="night3h", workers=(2,), repeat=1,
+                  side_by_side=False)
+    print("\n" + format_bench(b, read_reference()))
+    assert b["pairs"] >= 1300

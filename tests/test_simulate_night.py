@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pandas as pd
@@ -176,3 +177,19 @@ def test_pass_spec_is_a_plain_record():
     p = PassSpec("R1", "X", "X", "2012-10-22T00:00:00", "2012-10-22T00:01:00", 1.0, 2.0,
                  20000.0, "MEO-GPS")
     assert p.brightness_dnu == 40.0 and not p.flicker
+
+
+def test_a_whole_night_span_has_a_frame_every_cadence_in_the_pass_nearest_in_time():
+    """The bench's 3-hour night: 1,350 frames at 8 s, each pass inside its region's window."""
+    sc = get_scenario("night3h")
+    plan = NightPlan(sc, 11, None)
+    starts = [t for _, t in plan.starts]
+    steps = {round((b - a).to_value("s"), 6) for a, b in itertools.pairwise(starts)}
+    assert len(starts) == 1350 and steps == {sc.cadence_s}
+    for p in sc.passes:
+        t0, t1 = Time(p.start_utc, scale="utc"), Time(p.end_utc, scale="utc")
+        inside = [r for r, t in plan.starts
+                  if t0 <= t and (t1 - t).to_value("s") >= sc.exptime_s]
+        assert inside and set(inside) == {p.region}, p.name
+    regions = [r for r, _, _ in plan.windows]
+    assert len(regions) == len(set(regions))  # each field kept until the next pass nears

@@ -119,18 +119,7 @@ class NightPlan:
 
     def _schedule(self) -> None:
         sc = self.sc
-        windows = []
-        for region in sc.regions:
-            spans = sorted((Time(p.start_utc, scale="utc") - sc.margin_s * u.s,
-                            Time(p.end_utc, scale="utc") + sc.margin_s * u.s)
-                           for p in self.passes if p.region == region)
-            merged = [list(spans[0])]
-            for a, b in spans[1:]:
-                if (a - merged[-1][1]).to_value(u.s) <= sc.cadence_s:
-                    merged[-1][1] = max(merged[-1][1], b)
-                else:
-                    merged.append([a, b])
-            windows += [(region, a, b) for a, b in merged]
+        windows = self._span_windows() if sc.span_utc is not None else self._pass_windows()
         windows.sort(key=lambda w: w[1].jd)
         self.windows = windows
         self.starts: list[tuple[str, Time]] = []
@@ -145,6 +134,45 @@ class NightPlan:
             self.region_index.append(counts.get(region, 0))
             counts[region] = counts.get(region, 0) + 1
         self._slips: dict[tuple[int, str], np.ndarray] = {}
+
+    def _span_windows(self) -> list[tuple[str, Time, Time]]:
+        """Frames every cadence from ``span_utc[0]`` to ``[1]``, each in the region of the pass
+        nearest in time (inside a pass window: that pass's region; the first such pass where
+        windows overlap); consecutive frames of one region make one window."""
+        sc = self.sc
+        a, b = (Time(t, scale="utc") for t in sc.span_utc)
+        n = int(np.floor(((b - a).to_value(u.s) - sc.exptime_s) / sc.cadence_s)) + 1
+        t0 = np.array([(Time(p.start_utc, scale="utc") - a).to_value(u.s) for p in self.passes])
+        t1 = np.array([(Time(p.end_utc, scale="utc") - a).to_value(u.s) for p in self.passes])
+        windows: list[list] = []
+        # a window ends 1 ms after its last frame's exposure, so that frame counts in it
+        for k in range(max(n, 0)):
+            t = k * sc.cadence_s + sc.exptime_s / 2
+            region = self.passes[int(np.argmin(np.maximum(t0 - t, 0) + np.maximum(t - t1, 0)))
+                                 ].region
+            start = a + k * sc.cadence_s * u.s
+            if windows and windows[-1][0] == region:
+                windows[-1][2] = start + (sc.exptime_s + 1e-3) * u.s
+            else:
+                windows.append([region, start, start + (sc.exptime_s + 1e-3) * u.s])
+        return [tuple(w) for w in windows]
+
+    def _pass_windows(self) -> list[tuple[str, Time, Time]]:
+        """Each region's pass windows widened by the margin, overlapping ones merged."""
+        sc = self.sc
+        windows = []
+        for region in sc.regions:
+            spans = sorted((Time(p.start_utc, scale="utc") - sc.margin_s * u.s,
+                            Time(p.end_utc, scale="utc") + sc.margin_s * u.s)
+                           for p in self.passes if p.region == region)
+            merged = [list(spans[0])]
+            for a, b in spans[1:]:
+                if (a - merged[-1][1]).to_value(u.s) <= sc.cadence_s:
+                    merged[-1][1] = max(merged[-1][1], b)
+                else:
+                    merged.append([a, b])
+            windows += [(region, a, b) for a, b in merged]
+        return windows
 
     # -- stars --------------------------------------------------------------------------------
     def _stars(self) -> None:

@@ -95,6 +95,10 @@ class Scenario:
     cadence_s: float = 8.0
     margin_s: float = 16.0  # frames taken before and after each window
     max_pairs: int | None = None
+    # (start, end) UTC: frames all night long at the cadence instead of in the passes' windows,
+    # each in the region of the pass nearest in time (a camera going from field to field
+    # through the night, frames without satellites included), e.g. the bench's 3-hour night
+    span_utc: tuple[str, str] | None = None
     # sky and sensor
     background_dnu: float = 5.0
     read_noise_dnu: float = 1.0
@@ -148,6 +152,12 @@ SCENARIOS: dict[str, Scenario] = {
         stations=(FELEACU, MARISEL), passes=(_SMALL_PASS,), width_px=1176, height_px=784,
         focal_scale=0.5, margin_s=8.0, max_pairs=12, hot_pixels=40, flux_mag12_dnu=1500.0,
         seeing_fwhm_px=2.6, offset_px_max=120.0, jitter_px=3.0, jump_px=20.0),
+    "night3h": Scenario(
+        name="night3h", night="2012-10-22",
+        description="the paper's night observed for 3 hours at its 8 s cadence (1,350 pairs; "
+                    "the six passes of Table 2, each field kept until the next pass nears)",
+        stations=(FELEACU, MARISEL), passes=PAPER_PASSES,
+        span_utc=("2012-10-22T21:05:00", "2012-10-23T00:05:00")),
 }
 
 
