@@ -198,8 +198,20 @@ class ArchiveIO(StageIO):
             if "night_manifest" not in {c.artifact for c in self.stage.inputs.values()}:
                 raise ContractError(f"stage {self.stage.name}: uses the night manifest; declare "
                                     "Connection('night_manifest', prerequisite=True) as an input")
-            self._manifest = self.archive.manifest(self.night)
+            path = self.archive.path("night_manifest", night=self.night)
+            st = path.stat()
+            self._manifest = _manifest_cached(str(self.archive.root), self.night, st.st_ino,
+                                              st.st_mtime_ns, st.st_size)
         return self._manifest
+
+
+@functools.lru_cache(maxsize=64)
+def _manifest_cached(root: str, night: str, inode: int, mtime_ns: int,
+                     size: int) -> NightManifest:
+    """A night's manifest is parsed once per process (each batch of units has a StageIO of
+    its own: a pair's unit read night.toml afresh, 0.4 s over the paper night's stages); the
+    key changes with any rewrite, and :class:`~schemas.NightManifest` is frozen."""
+    return Archive(root).manifest(night)
 
 
 @functools.lru_cache(maxsize=16384)

@@ -4,6 +4,7 @@ units gets its own ReadOnlyIO), and read again when the file is rewritten."""
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import pandas as pd
@@ -120,3 +121,32 @@ def test_threads_reading_one_table_together_each_get_the_whole_table(with_lines)
     for table, rows in got:
         pd.testing.assert_frame_equal(table, lines(9))
         assert rows.line_no.tolist() == [2, 5, 8]
+
+
+class ManifestReader(Stage):
+    """Reads the night manifest (never registered: only its declaration is used)."""
+
+    name = "manifest-reader"
+    version = "1"
+    inputs = {"manifest": Connection("night_manifest", "stations", prerequisite=True)}
+    outputs = {"copy": Connection(TOY_LINES.name, "never written here")}
+
+    def run_night(self, io) -> None:
+        raise AssertionError("not run in these tests")
+
+
+def test_the_manifest_is_parsed_once_per_process_and_again_after_a_rewrite(archive,
+                                                                           monkeypatch):
+    from schemas import Archive, write_manifest
+
+    parsed = []
+    real = Archive.manifest
+    monkeypatch.setattr(Archive, "manifest",
+                        lambda self, night: parsed.append(night) or real(self, night))
+    first = ReadOnlyIO(ManifestReader(), archive, NIGHT).manifest
+    assert ReadOnlyIO(ManifestReader(), Archive(archive.root), NIGHT).manifest is first
+    assert len(parsed) == 1
+    write_manifest(archive.path("night_manifest", night=NIGHT),
+                   dataclasses.replace(first, description="rewritten"))
+    again = ReadOnlyIO(ManifestReader(), archive, NIGHT).manifest
+    assert again.description == "rewritten" and len(parsed) == 2
