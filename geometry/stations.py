@@ -6,6 +6,7 @@ geodesic model of the Earth": that is WGS84 here, via astropy ``EarthLocation``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import astropy.units as u
@@ -67,6 +68,12 @@ def geodetic_to_itrs_km(lat_deg, lon_deg, height_m):
     )
 
 
+@functools.lru_cache(maxsize=256)
+def _station_itrs_km(lat_deg: float, lon_deg: float, height_m: float) -> tuple[float, ...]:
+    # astropy takes ~1 ms a location: a night's units ask for the same two stations
+    return tuple(geodetic_to_itrs_km(lat_deg, lon_deg, height_m).tolist())
+
+
 def enu_basis_itrs(lat_deg, lon_deg):
     """Local East-North-Up unit vectors in ITRS for geodetic (WGS84) latitude/longitude.
 
@@ -124,8 +131,9 @@ class Station:
 
     @property
     def itrs_km(self) -> np.ndarray:
-        """ITRS (ECEF) position, km, shape (3,)."""
-        return geodetic_to_itrs_km(self.lat_deg, self.lon_deg, self.height_m)
+        """ITRS (ECEF) position, km, shape (3,) (a new array: the caller may change it)."""
+        return np.array(_station_itrs_km(float(self.lat_deg), float(self.lon_deg),
+                                         float(self.height_m)))
 
     @property
     def enu_basis(self) -> np.ndarray:

@@ -125,13 +125,11 @@ def triangulate_pair(t: PairTables, manifest, config: TriangulateConfig,
     ``matches`` (``triangulation_matches``), from its tables and the night manifest."""
     c = config
     status = _status_row(t.pair_id, t.pair)
-    out = {"detections": _empty("detections"), "pairs_status": pd.DataFrame([status]),
-           "matches": _empty("triangulation_matches")}
+    out: dict[str, pd.DataFrame] = {}
 
     def not_ranged(reason: str) -> dict[str, pd.DataFrame]:
         status.update(status="not_ranged", reason=reason)
-        out["pairs_status"] = pd.DataFrame([status])
-        return out
+        return _with_empty(out, status)
 
     sides = _calibrated_sides(t, manifest)
     if isinstance(sides, str):
@@ -166,10 +164,17 @@ def triangulate_pair(t: PairTables, manifest, config: TriangulateConfig,
                        t.predictions, cam_l.focal_px, cam_r.focal_px, c)
         ids[det], dl[det], dr[det], de[det] = got
     out["matches"] = _matches_table(t.pair_id, left, right, res, ids, (dl, dr, de))
-    out["pairs_status"] = pd.DataFrame([status])  # with the counts and sigmas above
     if len(det):
         out["detections"] = _detections_table(night, t.pair_id, t.pair, res, ids)
-    return out
+    return _with_empty(out, status)  # with the counts and sigmas above
+
+
+def _with_empty(out: dict[str, pd.DataFrame], status: dict) -> dict[str, pd.DataFrame]:
+    """The pair's three tables: its status row, and an empty table for those it has none of
+    (made only then: three empty frames a pair were a tenth of triangulate's time)."""
+    return {"detections": out.get("detections", _empty("detections")),
+            "pairs_status": pd.DataFrame([status]),
+            "matches": out.get("matches", _empty("triangulation_matches"))}
 
 
 def _matches_table(pair_id: str, left: Blobs, right: Blobs, res: MatchResult, ids,
