@@ -105,6 +105,17 @@ DETECTIONS = register(ArtifactType(
         # uncertainties, apparent rate x hypot(TIMEUNC left, TIMEUNC right) [px] (issue 14);
         # it is in sigma_range_km where the streaks' centroids were matched, not on the axis
         ("sigma_time_px", f64, True),
+        # issue 18: what the detection observed, for an orbit fit. t_obs: the time its
+        # directions refer to (the frame's mid-exposure: a cut streak's time offset is in
+        # sigma_along_arcsec); ra/dec per station: astrometric topocentric direction (light-
+        # time position, no aberration, GCRS axes ~ EME2000 to 23 mas) from the camera ray of
+        # the matched point (geometry.topocentric); sigma_*_arcsec: 1-sigma per axis of each
+        # direction across the streak; sigma_along_arcsec: 1-sigma along the streak (covers a
+        # cut streak's offset from t_obs); cut: "edge", "overlap", "star" or null (whole)
+        ("t_obs", UTC_TS, True), ("ra_left_deg", f64, True), ("dec_left_deg", f64, True),
+        ("ra_right_deg", f64, True), ("dec_right_deg", f64, True),
+        ("sigma_left_arcsec", f64, True), ("sigma_right_arcsec", f64, True),
+        ("sigma_along_arcsec", f64, True), ("cut", s, True),
     ),
     sort_by=("pair_id", "x_left", "y_left")))
 

@@ -58,6 +58,13 @@ class TriangulateConfig:
     refine: bool = param(False, "refine triangulated points on the reprojection error")
     centroid: str = param("geometric", "'geometric' (x_px: on the axis, midpoint of the "
                                        "detected part) or 'weighted' (xw_px) centroid")
+    edge_cut_px: float = param(8.0, "a blob touching the edge of what was searched (image or "
+                                    "overlap) whose extent comes this close to the image "
+                                    "border is cut by the image edge, else by the overlap")
+    cut_length_ratio: float = param(0.9, "a blob shorter than this fraction of the other "
+                                         "side's streak is cut (by a star's zone, a faint end)")
+    both_cut_factor: float = param(1.0, "both streaks cut: this many half lengths of the "
+                                        "longer one join the along-streak offset bound")
     ident_max_arcsec: float = param(300.0, "identification: largest angular distance between "
                                            "predicted and measured position, in each image")
     ident_range_frac: float = param(0.15, "identification: loose range gate, fraction of the "

@@ -95,6 +95,11 @@ class MatchResult:
     # the apparent rate times hypot(TIMEUNC left, TIMEUNC right); in sigma_range_km only
     # through a centroid match (see the module's Timing)
     sigma_time_px: np.ndarray | None = None
+    # the chosen direction: the right-to-left match (the right centroid, the left axis)
+    reverse: np.ndarray | None = None
+    # the chosen points' disparity sigmas along the epipolar line (px), as in the range sigma
+    sigma_left_px: np.ndarray | None = None
+    sigma_right_px: np.ndarray | None = None
 
     @property
     def detections(self) -> np.ndarray:
@@ -194,7 +199,7 @@ def match_pair(left: Blobs, right: Blobs, cam_l, o_l_km, cam_r, o_r_km,
     sigma_time = lr.rate_px_s[i, j] * np.hypot(tl, tr)
     return MatchResult(i, j, xl, yl, xr, yr, lr.seg_dist[i, j], lr.cross[i, j],
                        lr.theta_deg[i, j], method, rng, rng_right, rng2, pos, sigma, outcome,
-                       sigma_time)
+                       sigma_time, use_rev, sig_left, sig_right)
 
 
 def _no_couples() -> MatchResult:
@@ -203,7 +208,7 @@ def _no_couples() -> MatchResult:
     z = np.empty(0, dtype=np.int64)
     return MatchResult(z, z, empty, empty, empty, empty, empty, empty, empty,
                        np.empty(0, dtype=object), empty, empty, empty, np.empty((0, 3)),
-                       empty, np.empty(0, dtype=object), empty)
+                       empty, np.empty(0, dtype=object), empty, np.empty(0, bool), empty, empty)
 
 
 def _triangulate_both(lr: Directional, rl: Directional, i, j, cam_l, o_l, cam_r, o_r,

@@ -25,6 +25,7 @@ from schemas import get_artifact
 from .config import TriangulateConfig
 from .identify import identify
 from .match import Blobs, MatchResult, match_pair
+from .observed import observed_columns
 
 __all__ = ["SIDES", "PairTables", "sigma_calibration_px", "triangulate_pair", "unranged_rows"]
 
@@ -137,7 +138,8 @@ def triangulate_pair(t: PairTables, manifest, config: TriangulateConfig,
     if isinstance(sides, str):
         return not_ranged(sides)
     dt = float(t.pair.dt_s) if np.isfinite(t.pair.dt_s) else 0.0
-    (cam_l, o_l), (cam_r, o_r) = _cameras(sides, dt).values()
+    cams = _cameras(sides, dt)
+    (cam_l, o_l), (cam_r, o_r) = cams.values()
     sig_l = sigma_calibration_px(sides["left"][0], c.sigma_cal_floor_px)
     sig_r = sigma_calibration_px(sides["right"][0], c.sigma_cal_floor_px)
     status.update(sigma_cal_left_px=sig_l, sigma_cal_right_px=sig_r)
@@ -168,7 +170,13 @@ def triangulate_pair(t: PairTables, manifest, config: TriangulateConfig,
     out["matches"] = _matches_table(t.pair_id, left, right, res, ids, (dl, dr, de))
     out["pairs_status"] = pd.DataFrame([status])  # with the counts and sigmas above
     if len(det):
+        # the left frame's mid-exposure: the pair's t_mid is the middle of both frames'
+        t_left = t.pair.t_mid - pd.Timedelta(int(round(dt * 0.5e9)), unit="ns")
+        seen = observed_columns(left, right, res, det, cams, t_left, dt,
+                                {"left": sig_l, "right": sig_r}, c)
         out["detections"] = _detections_table(night, t.pair_id, t.pair, res, ids)
+        for name, values in seen.as_dict().items():
+            out["detections"][name] = values
     return out
 
 

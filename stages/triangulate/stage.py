@@ -43,7 +43,7 @@ class TriangulateStage(Stage):
     """Stereo correspondence, triangulation in ITRS, range gate, identification (Sec. 6)."""
 
     name = "triangulate"
-    version = "11"  # 11: each frame's TIMEUNC in the sigmas, detections.sigma_time_px
+    version = "12"  # 12: detections.t_obs, ra/dec per station, their sigmas, cut (issue 18)
     inputs = {
         "manifest": Connection("night_manifest", "stations and image sizes", prerequisite=True),
         "pairs": Connection("pairs", "the stereo pairs"),
