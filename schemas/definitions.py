@@ -493,3 +493,32 @@ PLAN_RECORD = register(ArtifactType(
     "replaced"))
 
 __all__ += ["PLAN_WINDOWS", "PLAN_CHART", "PLAN_RECORD"]
+
+# --- tracks (issue 18) ---
+# One object over one pass: the tracks stage links the detections of consecutive pairs of a
+# region by their motion (algorithms/tracks). object_id: the identified object's catalog
+# number, or an uncorrelated track's own number (90000 up, by start time, skipping the night's
+# element sets); null for an uncorrelated track too short to number (status "short").
+
+TRACKS = register(ArtifactType(
+    "tracks", "parquet", ("night",), "{night}/tracks/tracks.parquet",
+    "one row per track (one object, one pass): its catalog or own number, whether it is "
+    "correlated with the catalog, region, detections, time span, status and reason",
+    schema=_schema(
+        ("track_id", s), ("object_id", s, True), ("correlated", b), ("region", s),
+        ("n_detections", i32), ("t_start", UTC_TS), ("t_end", UTC_TS), ("status", s),
+        ("reason", s, True),
+    ),
+    sort_by=("track_id",)))
+
+TRACK_DETECTIONS = register(ArtifactType(
+    "track_detections", "parquet", ("night",), "{night}/tracks/detections.parquet",
+    "one row per detection in a track: the detection's key in detections (pair_id, x_left, "
+    "y_left), its t_obs and its own identification",
+    schema=_schema(
+        ("track_id", s), ("pair_id", s), ("x_left", f64), ("y_left", f64),
+        ("t_obs", UTC_TS), ("object_id", s, True),
+    ),
+    sort_by=("track_id", "t_obs")))
+
+__all__ += ["TRACKS", "TRACK_DETECTIONS"]
