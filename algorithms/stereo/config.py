@@ -63,6 +63,9 @@ class TriangulateConfig:
                                     "border is cut by the image edge, else by the overlap")
     cut_length_ratio: float = param(0.9, "a blob shorter than this fraction of the other "
                                          "side's streak is cut (by a star's zone, a faint end)")
+    cut_offset_sigmas: float = param(3.0, "two streaks of about one length whose matched "
+                                          "points lie off their middles by more than this many "
+                                          "along-streak sigmas: one of them is cut")
     both_cut_factor: float = param(1.0, "both streaks cut: this many half lengths of the "
                                         "longer one join the along-streak offset bound")
     ident_max_arcsec: float = param(300.0, "identification: largest angular distance between "

@@ -10,7 +10,9 @@ sign of that time offset is unknown. The detection keeps the time of its frame
 (``t_obs``) and says how far along the streak its direction may be from the direction at
 ``t_obs``: ``sigma_along_arcsec`` holds the offset of the matched point from the midpoint of
 the couple's whole streak (the longer one; its own matched point lies there when it is the
-centroid side, and elsewhere by exactly the cut side's offset when it is the axis side), in
+centroid side, and elsewhere by exactly the cut side's offset when it is the axis side; of
+two streaks of about one length, the larger of the two offsets: either may be the cut one,
+and a couple whose points lie off each other's middles by more than their noise is cut), in
 quadrature with the noise of a centroid along its streak (and of an axis crossing, and the
 frames' time uncertainty). Where both streaks are cut that offset is a lower bound: half the
 longer streak's length is added (the part seen is at least as long as the part missing in
@@ -123,18 +125,23 @@ def observed_columns(left: Blobs, right: Blobs, res, det: np.ndarray, cams: dict
     a_l = _along_offset_px(left, i, xl, yl)
     a_r = _along_offset_px(right, j, xr, yr)
     len_l, len_r = left.length[i] * scale_l, right.length[j] * scale_r  # arcsec
-    whole_left = len_l >= len_r
-    offset = np.where(whole_left, np.abs(a_l) * scale_l, np.abs(a_r) * scale_r)
-    both = np.array([a is not None and b is not None and a != "star" and b != "star"
-                     for a, b in zip(cut_l, cut_r, strict=True)], bool)
-    offset = offset + np.where(both, p.both_cut_factor * np.maximum(len_l, len_r) / 2.0, 0.0)
-    offset = np.where(pd.isna(cut), 0.0, offset)
     time_px = (np.zeros(len(det)) if res.sigma_time_px is None else res.sigma_time_px[det])
     noise = []
     for scale, disp in ((scale_l, res.sigma_left_px), (scale_r, res.sigma_right_px)):
         d = np.zeros(len(det)) if disp is None else np.nan_to_num(disp[det])
         noise.append(np.sqrt(p.sigma_centroid_px**2 + time_px**2 + d**2) * scale)
-    sigma_along = np.hypot(np.maximum(*noise), offset)
+    noise = np.maximum(*noise)
+    off_l, off_r = np.abs(a_l) * scale_l, np.abs(a_r) * scale_r
+    # streaks of about one length: either may be the whole one (or both cut alike), and the
+    # matched points off each other's middles by more than their noise say one is cut
+    alike = np.minimum(len_l, len_r) >= p.cut_length_ratio * np.maximum(len_l, len_r)
+    offset = np.where(alike, np.maximum(off_l, off_r), np.where(len_l >= len_r, off_l, off_r))
+    cut[pd.isna(cut) & alike & (offset > p.cut_offset_sigmas * noise)] = "star"
+    both = np.array([a is not None and b is not None and a != "star" and b != "star"
+                     for a, b in zip(cut_l, cut_r, strict=True)], bool)
+    offset = offset + np.where(both, p.both_cut_factor * np.maximum(len_l, len_r) / 2.0, 0.0)
+    offset = np.where(pd.isna(cut), 0.0, offset)
+    sigma_along = np.hypot(noise, offset)
     sig = {}
     for side, blobs, k, a, scale in (("left", left, i, a_l, scale_l),
                                      ("right", right, j, a_r, scale_r)):

@@ -95,10 +95,7 @@ def build_tracks(detections: pd.DataFrame, pairs: pd.DataFrame, catalog_numbers=
         track_id = f"T{n:04d}"
         obj = _correlation(g.object_id)
         ok = len(g) >= p.min_detections
-        if obj is None and ok:
-            own = str(next(numbers))
-        else:
-            own = obj
+        own = str(next(numbers)) if obj is None and ok else obj
         rows.append({"track_id": track_id, "object_id": own, "correlated": obj is not None,
                      "region": g.key.iloc[0][0], "n_detections": len(g),
                      "t_start": g.t_obs.min(), "t_end": g.t_obs.max(),
