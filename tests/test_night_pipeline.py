@@ -77,7 +77,8 @@ def test_a_changed_input_reruns_only_the_stages_downstream_of_it(small_night, tm
     tle.write_text(tle.read_text().replace("GPS TEST", "GPS RENAMED"))
     (report,) = run_nights(archive, [night])
     ran = {r.stage for r in report.results if r.status == "ran"}
-    assert ran == {"predict", "triangulate", "report"}
+    # tracks reads the element sets too (their catalog numbers, which its own numbers skip)
+    assert ran == {"predict", "triangulate", "tracks", "report"}
 
 
 def test_a_change_that_changes_no_output_stops_where_it_stops(small_night, tmp_path):
@@ -86,7 +87,8 @@ def test_a_change_that_changes_no_output_stops_where_it_stops(small_night, tmp_p
     tle = archive.path("tle", night=night)
     tle.write_text(tle.read_text() + "\n")  # same element sets: same predictions
     (report,) = run_nights(archive, [night])
-    assert {r.stage for r in report.results if r.status == "ran"} == {"predict"}
+    # tracks reads the file as well (catalog numbers): it reruns, with the same outputs
+    assert {r.stage for r in report.results if r.status == "ran"} == {"predict", "tracks"}
 
 
 def test_make_night_redoes_only_what_changed(small_night, tmp_path):
