@@ -105,6 +105,17 @@ DETECTIONS = register(ArtifactType(
         # uncertainties, apparent rate x hypot(TIMEUNC left, TIMEUNC right) [px] (issue 14);
         # it is in sigma_range_km where the streaks' centroids were matched, not on the axis
         ("sigma_time_px", f64, True),
+        # issue 18: what the detection observed, for an orbit fit. t_obs: the time its
+        # directions refer to (the frame's mid-exposure: a cut streak's time offset is in
+        # sigma_along_arcsec); ra/dec per station: astrometric topocentric direction (light-
+        # time position, no aberration, GCRS axes ~ EME2000 to 23 mas) from the camera ray of
+        # the matched point (geometry.topocentric); sigma_*_arcsec: 1-sigma per axis of each
+        # direction across the streak; sigma_along_arcsec: 1-sigma along the streak (covers a
+        # cut streak's offset from t_obs); cut: "edge", "overlap", "star" or null (whole)
+        ("t_obs", UTC_TS, True), ("ra_left_deg", f64, True), ("dec_left_deg", f64, True),
+        ("ra_right_deg", f64, True), ("dec_right_deg", f64, True),
+        ("sigma_left_arcsec", f64, True), ("sigma_right_arcsec", f64, True),
+        ("sigma_along_arcsec", f64, True), ("cut", s, True),
     ),
     sort_by=("pair_id", "x_left", "y_left")))
 
@@ -482,3 +493,32 @@ PLAN_RECORD = register(ArtifactType(
     "replaced"))
 
 __all__ += ["PLAN_WINDOWS", "PLAN_CHART", "PLAN_RECORD"]
+
+# --- tracks (issue 18) ---
+# One object over one pass: the tracks stage links the detections of consecutive pairs of a
+# region by their motion (algorithms/tracks). object_id: the identified object's catalog
+# number, or an uncorrelated track's own number (90000 up, by start time, skipping the night's
+# element sets); null for an uncorrelated track too short to number (status "short").
+
+TRACKS = register(ArtifactType(
+    "tracks", "parquet", ("night",), "{night}/tracks/tracks.parquet",
+    "one row per track (one object, one pass): its catalog or own number, whether it is "
+    "correlated with the catalog, region, detections, time span, status and reason",
+    schema=_schema(
+        ("track_id", s), ("object_id", s, True), ("correlated", b), ("region", s),
+        ("n_detections", i32), ("t_start", UTC_TS), ("t_end", UTC_TS), ("status", s),
+        ("reason", s, True),
+    ),
+    sort_by=("track_id",)))
+
+TRACK_DETECTIONS = register(ArtifactType(
+    "track_detections", "parquet", ("night",), "{night}/tracks/detections.parquet",
+    "one row per detection in a track: the detection's key in detections (pair_id, x_left, "
+    "y_left), its t_obs and its own identification",
+    schema=_schema(
+        ("track_id", s), ("pair_id", s), ("x_left", f64), ("y_left", f64),
+        ("t_obs", UTC_TS), ("object_id", s, True),
+    ),
+    sort_by=("track_id", "t_obs")))
+
+__all__ += ["TRACKS", "TRACK_DETECTIONS"]
