@@ -74,8 +74,8 @@ def simulated_track(satnum: int, start: str, minutes: float, cadence_s: float = 
 
     ``t_obs`` the reception time; ``x/y/z_ecef_km`` the triangulated position (the left ray's
     measured direction at the measured range, in ITRS at t_obs - tau as DESIGN has it);
-    ``truth_*`` GCRS at the left station's emission time. ``outliers`` detections get a
-    30" error on the left RA.
+    ``truth_*`` GCRS at the left station's emission time. ``outliers`` detections (column
+    ``outlier``) get a 30" error on the left RA.
     """
     rng = np.random.default_rng(seed)
     line1, line2 = element_set(satnum)
@@ -107,10 +107,12 @@ def simulated_track(satnum: int, start: str, minutes: float, cadence_s: float = 
     n = len(times)
     out["sigma_along_arcsec"] = np.full(n, sigma_arcsec)
     out["sigma_range_km"] = np.full(n, sigma_range_km)
+    out["outlier"] = np.zeros(n, bool)
     frame = pd.DataFrame(out)
     frame["t_obs"] = pd.to_datetime(frame["t_obs"]).dt.tz_localize("UTC")
     if outliers:
         bad = rng.choice(n, outliers, replace=False)
+        frame.loc[bad, "outlier"] = True
         frame.loc[bad, "ra_left_deg"] += 30.0 / 3600.0 / np.cos(
             np.radians(frame.loc[bad, "dec_left_deg"]))
     return frame

@@ -10,12 +10,13 @@ precession-nutation, ~0.2 deg in 2012, which changes the J2 acceleration by ~0.4
 metres over a pass, tens of metres over 6 h at MEO); the third-body term is Vallado eq. 8-36
 (the acceleration of the satellite minus that of the Earth).
 
-What matters at the 6-hour MEO horizon (GPS element set 23953 propagated 6 h both ways,
-``tests/test_orbits_dynamics.py`` pins the sizes): J2 moves the position by ~tens of km, the
-Moon and the Sun together by ~1-3 km (~10-30" from the stations: small against the 0.2 deg
-target, but not against the 1" measurements, so they are on by default); J3 (~1e-3 of J2),
-solar radiation pressure (~1e-10 km/s^2, ~30 m in 6 h) and drag (none at 20,000 km) are left
-out.
+What matters at the 6-hour MEO horizon, measured by propagating the GCRS state of the real
+GPS element sets 23953 and 25030 (2012-10-22) 6 h both ways (``tests/test_orbits_propagate.py``
+pins it): J2 moves the position by 3-5 km against two-body, the Moon and the Sun together by
+0.3-1.0 km (2-10" from the stations: small against the 0.2 deg target, not against the 1"
+measurements, so they are on by default); with both, the numerical orbit stays within 0.2-1.1
+km of SGP4 over the 12 h. J3 (~5e-4 of J2 at MEO: metres), solar radiation pressure
+(~1e-10 km/s^2: ~30 m in 6 h) and drag (none at 20,000 km) are left out.
 """
 
 from __future__ import annotations

@@ -159,8 +159,9 @@ def fit_orbit(obs: Observations, x0, model: ForceModel, reject_sigmas: float = 4
     n = int(obs.detection.max()) + 1
     used = np.ones(n, bool)
     x = np.asarray(x0, float)
-    converged, rounds = False, 0
-    for rounds in range(1, max_rounds + 1):
+    rounds = 0
+    while True:
+        rounds += 1
         tau = _light_times(x, obs, model)
         sol = _solve(x, obs, tau, model, used[obs.detection])
         x = sol.x
@@ -168,10 +169,11 @@ def fit_orbit(obs: Observations, x0, model: ForceModel, reject_sigmas: float = 4
         worst = np.zeros(n)
         np.maximum.at(worst, obs.detection, np.nan_to_num(res.z_max, nan=0.0))
         new_used = worst <= reject_sigmas
-        converged = bool(sol.success)
-        if np.array_equal(new_used, used) or new_used.sum() < 3:
+        if (np.array_equal(new_used, used) or new_used.sum() < 3
+                or rounds >= max_rounds):
             break
         used = new_used
+    converged = bool(sol.success)
     rows = used[obs.detection]
     r, j, ok = _whitened(x, obs, _light_times(x, obs, model), model, rows)
     js = j * X_SCALE  # inverted in scaled units (km and 1e-4 km/s), then scaled back

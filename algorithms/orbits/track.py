@@ -124,9 +124,10 @@ def _catalog(catalog: Satrec, t_em: Time, states: np.ndarray, cov_pos: np.ndarra
 
 
 def fit_track(dets: pd.DataFrame, sites: dict[str, Site], satnum: int,
-              cfg: OrbitsConfig = OrbitsConfig(), catalog: Satrec | None = None) -> TrackOrbit:
+              cfg: OrbitsConfig | None = None, catalog: Satrec | None = None) -> TrackOrbit:
     """The orbit, element set and residuals of one track (``dets``: its detections with the
     issue-18 columns, any order)."""
+    cfg = cfg if cfg is not None else OrbitsConfig()
     dets = dets.sort_values("t_obs").reset_index(drop=True)
     t_obs = _tuple_time(dets["t_obs"])
     t_em, tri = _triangulated_gcrs(dets, t_obs)
