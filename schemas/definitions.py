@@ -482,3 +482,65 @@ PLAN_RECORD = register(ArtifactType(
     "replaced"))
 
 __all__ += ["PLAN_WINDOWS", "PLAN_CHART", "PLAN_RECORD"]
+
+
+# --- tracks and orbits (issue 18) ---
+# The tracks stage (stages/tracks) makes `tracks` and `track_detections`; the orbits stage
+# (stages/orbits) reads them with the detections and makes `orbits` and `orbit_residuals`.
+# Orbit states are GCRS, used as EME2000 (the frame bias, ~0.02", is below the data).
+
+TRACKS = register(ArtifactType(
+    "tracks", "parquet", ("night",), "{night}/tracks/tracks.parquet",
+    "one row per track (one object, one pass): its object (the catalog number, or for an "
+    "uncorrelated track its own number from 90000 up, by start time), region, detections, "
+    "time span and status",
+    schema=_schema(
+        ("track_id", s), ("object_id", s), ("correlated", b), ("region", s),
+        ("n_detections", i32), ("t_start", UTC_TS), ("t_end", UTC_TS), ("status", s),
+        ("reason", s, True),
+    ),
+    sort_by=("track_id",)))
+
+TRACK_DETECTIONS = register(ArtifactType(
+    "track_detections", "parquet", ("night",), "{night}/tracks/detections.parquet",
+    "one row per detection in a track: the track, the detection's key in `detections` "
+    "(pair_id, x_left, y_left), its time and its own identification",
+    schema=_schema(
+        ("track_id", s), ("pair_id", s), ("x_left", f64), ("y_left", f64), ("t_obs", UTC_TS),
+        ("object_id", s, True),
+    ),
+    sort_by=("track_id", "t_obs")))
+
+ORBITS = register(ArtifactType(
+    "orbits", "parquet", ("night",), "{night}/orbits/orbits.parquet",
+    "one row per track: the fitted orbit's epoch state (GCRS = EME2000, km and km/s) and its "
+    "6x6 covariance (row-major), the fit's weighted rms and 3-D rms against the triangulated "
+    "positions, the SGP4 element set fitted to it, and for an identified track its radial / "
+    "in-track / cross-track rms against the catalog element set over the pass",
+    schema=_schema(
+        ("track_id", s), ("object_id", s), ("correlated", b), ("status", s),
+        ("reason", s, True), ("epoch", UTC_TS, True),
+        ("x_km", f64, True), ("y_km", f64, True), ("z_km", f64, True),
+        ("vx_km_s", f64, True), ("vy_km_s", f64, True), ("vz_km_s", f64, True),
+        ("covariance", pa.list_(f64), True), ("n_obs", i32), ("rms_weighted", f64, True),
+        ("rms_3d_km", f64, True), ("tle_line1", s, True), ("tle_line2", s, True),
+        ("cat_radial_rms_km", f64, True), ("cat_intrack_rms_km", f64, True),
+        ("cat_crosstrack_rms_km", f64, True), ("flag", s, True),
+    ),
+    sort_by=("track_id",)))
+
+ORBIT_RESIDUALS = register(ArtifactType(
+    "orbit_residuals", "parquet", ("night",), "{night}/orbits/residuals.parquet",
+    "one row per detection and station of a fitted track: orbit minus measured RA (times "
+    "cos Dec) and Dec [arcsec] and range [km], the same over their sigmas, the orbit minus "
+    "the triangulated position (GCRS axes, km), and whether the fit used the detection "
+    "(false: rejected as an outlier)",
+    schema=_schema(
+        ("track_id", s), ("pair_id", s), ("t_obs", UTC_TS), ("station", s),
+        ("d_ra_arcsec", f64, True), ("d_dec_arcsec", f64, True), ("d_range_km", f64, True),
+        ("z_ra", f64, True), ("z_dec", f64, True), ("z_range", f64, True),
+        ("dx_km", f64), ("dy_km", f64), ("dz_km", f64), ("used", b),
+    ),
+    sort_by=("track_id", "t_obs", "station")))
+
+__all__ += ["TRACKS", "TRACK_DETECTIONS", "ORBITS", "ORBIT_RESIDUALS"]

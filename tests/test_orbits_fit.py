@@ -10,11 +10,12 @@ import pytest
 from orbit_truth import STATIONS, element_set, simulated_track, truth_gcrs
 from sgp4.api import Satrec
 
-from algorithms.orbits import OrbitsConfig, Site, fit_track
+from algorithms.orbits import OrbitsConfig, fit_track
+from geometry import Station
 from geometry.orbits import tle_checksum
 
-SITES = {"left": Site("feleacu", *STATIONS["feleacu"]),
-         "right": Site("marisel", *STATIONS["marisel"])}
+SITES = {"left": Station("feleacu", *STATIONS["feleacu"]),
+         "right": Station("marisel", *STATIONS["marisel"])}
 GPS = 23953  # NAVSTAR 38, the paper's GPS PRN 10
 QUICK = OrbitsConfig(elements_after_h=1.0, elements_step_s=600.0)
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from algorithms.orbits import ForceModel, gibbs, herrick_gibbs, initial_state, propagate
 
-KEPLER = ForceModel(j2=False)
+KEPLER = ForceModel(with_j2=False)
 GPS_LIKE = np.array([26560.0, 0.0, 0.0, 0.0, 3.874 * np.cos(0.96), 3.874 * np.sin(0.96)])
 
 

@@ -19,7 +19,7 @@ EPOCH = Time("2012-10-22T22:30:00", scale="utc")
 
 def test_two_body_propagation_follows_keplers_equation_for_six_hours():
     t = np.array([-SIX_H, -600.0, 0.0, 900.0, SIX_H])
-    got = propagate(GPS_LIKE, t, ForceModel(j2=False))[:, :3]
+    got = propagate(GPS_LIKE, t, ForceModel(with_j2=False))[:, :3]
     want = np.array([kepler_position(GPS_LIKE, x) for x in t])
     assert np.max(np.linalg.norm(got - want, axis=1)) < 1e-5  # km
 
@@ -52,7 +52,7 @@ def test_force_model_sizes_at_six_hours_for_gps_element_sets():
         x0 = truth_gcrs(l1, l2, EPOCH.reshape(1))[0]
         sgp4 = truth_gcrs(l1, l2, EPOCH + t * u.s)[:, :3]
         bodies = third_bodies(EPOCH, -SIX_H - 100, SIX_H + 100)
-        two_body = propagate(x0, t, ForceModel(j2=False))[:, :3]
+        two_body = propagate(x0, t, ForceModel(with_j2=False))[:, :3]
         j2 = propagate(x0, t, ForceModel())[:, :3]
         full = propagate(x0, t, ForceModel(bodies=bodies))[:, :3]
         size = lambda a, b: np.linalg.norm(a - b, axis=1)  # noqa: E731

@@ -48,10 +48,10 @@ class ThirdBodies:
 
 @dataclass(frozen=True)
 class ForceModel:
-    """Which accelerations act: central body always, J2 if ``j2``, the Moon and the Sun if
-    ``bodies`` is given."""
+    """Which accelerations act: central body always, J2 if ``with_j2``, the Moon and the Sun
+    if ``bodies`` is given."""
 
-    j2: bool = True
+    with_j2: bool = True
     bodies: ThirdBodies | None = None
 
 
@@ -73,7 +73,7 @@ def _third_body(r: np.ndarray, body: np.ndarray, gm: float) -> np.ndarray:
 def acceleration(t_s: float, r: np.ndarray, model: ForceModel) -> np.ndarray:
     """Acceleration (km/s^2) at time ``t_s`` (seconds from the epoch) and position ``r``."""
     a = -GM_EARTH_KM3_S2 * r / np.linalg.norm(r) ** 3
-    if model.j2:
+    if model.with_j2:
         a = a + _j2_acceleration(r)
     if model.bodies is not None:
         a = a + _third_body(r, model.bodies.moon(t_s), GM_MOON_KM3_S2)
@@ -88,7 +88,7 @@ def acceleration_gradient(t_s: float, r: np.ndarray, model: ForceModel) -> np.nd
     mu_b/d^3 (3 d d^T / d^2 - I) with d the satellite-to-body vector."""
     rn = np.linalg.norm(r)
     g = -GM_EARTH_KM3_S2 / rn ** 3 * (np.eye(3) - 3.0 * np.outer(r, r) / rn ** 2)
-    if model.j2:
+    if model.with_j2:
         h = 0.1
         cols = [(_j2_acceleration(r + h * e) - _j2_acceleration(r - h * e)) / (2 * h)
                 for e in np.eye(3)]

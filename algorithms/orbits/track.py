@@ -18,6 +18,8 @@ import pandas as pd
 from astropy.time import Time
 from sgp4.api import Satrec
 
+from geometry import Station
+
 from .compare import ric_difference
 from .config import OrbitsConfig
 from .dynamics import ForceModel
@@ -28,20 +30,10 @@ from .iod import initial_state
 from .observe import C_KM_S
 from .propagate import propagate
 
-__all__ = ["Site", "TrackOrbit", "fit_track", "track_observations"]
+__all__ = ["TrackOrbit", "fit_track", "track_observations"]
 
 SIDES = ("left", "right")
 MAX_ELEMENT_SAMPLES_IN_PASS = 40
-
-
-@dataclass(frozen=True)
-class Site:
-    """A station: its id and WGS84 geodetic coordinates."""
-
-    id: str
-    lat_deg: float
-    lon_deg: float
-    height_m: float
 
 
 @dataclass(frozen=True)
@@ -61,9 +53,10 @@ def _tuple_time(values) -> Time:
                 scale="utc")
 
 
-def track_observations(dets: pd.DataFrame, sites: dict[str, Site], epoch: Time):
+def track_observations(dets: pd.DataFrame, sites: dict[str, Station], epoch: Time):
     """The measurement rows of a track's detections (sorted by t_obs): left rows then right
-    rows; and the reception times."""
+    rows; and the reception times. ``sites``: the stations (``geometry.Station``, from the
+    manifest) by side."""
     t_obs = _tuple_time(dets["t_obs"])
     t_s = (t_obs - epoch).to_value(u.s)
     n = len(dets)
@@ -123,7 +116,7 @@ def _catalog(catalog: Satrec, t_em: Time, states: np.ndarray, cov_pos: np.ndarra
     return (rms if not np.any(err) else None), far
 
 
-def fit_track(dets: pd.DataFrame, sites: dict[str, Site], satnum: int,
+def fit_track(dets: pd.DataFrame, sites: dict[str, Station], satnum: int,
               cfg: OrbitsConfig | None = None, catalog: Satrec | None = None) -> TrackOrbit:
     """The orbit, element set and residuals of one track (``dets``: its detections with the
     issue-18 columns, any order)."""
@@ -134,12 +127,12 @@ def fit_track(dets: pd.DataFrame, sites: dict[str, Site], satnum: int,
     t0 = t_em[0]
     i2, x_iod, method = initial_state((t_em - t0).to_value(u.s), tri, cfg.iod_switch_deg)
     epoch = t_obs[i2]
-    x0 = propagate(x_iod, [(epoch - t_em[i2]).to_value(u.s)], ForceModel(j2=False))[0]
+    x0 = propagate(x_iod, [(epoch - t_em[i2]).to_value(u.s)], ForceModel(with_j2=False))[0]
     obs, _ = track_observations(dets, sites, epoch)
     span = (t_obs[-1] - epoch).to_value(u.s) + cfg.elements_after_h * 3600.0
     bodies = (third_bodies(epoch, (t_obs[0] - epoch).to_value(u.s) - 60.0, span + 60.0)
               if cfg.third_body else None)
-    model = ForceModel(j2=cfg.j2, bodies=bodies)
+    model = ForceModel(with_j2=cfg.j2, bodies=bodies)
     fit = fit_orbit(obs, x0, model, cfg.reject_sigmas, cfg.max_reject_rounds)
     n = len(dets)
     left = fit.residuals.emission_states[:n]  # the orbit at the left station's light time
@@ -161,7 +154,7 @@ def fit_track(dets: pd.DataFrame, sites: dict[str, Site], satnum: int,
         "pair_id": np.tile(dets["pair_id"].to_numpy(object), 2) if "pair_id" in dets
         else None,
         "t_obs": np.tile(dets["t_obs"].to_numpy(), 2),
-        "station": np.repeat([sites[s].id for s in SIDES], n),
+        "station": np.repeat([sites[s].name for s in SIDES], n),
         "d_ra_arcsec": res.d_ra_arcsec, "d_dec_arcsec": res.d_dec_arcsec,
         "d_range_km": res.d_range_km, "z_ra": res.z_ra, "z_dec": res.z_dec,
         "z_range": res.z_range,
