@@ -77,7 +77,7 @@ def test_a_changed_input_reruns_only_the_stages_downstream_of_it(small_night, tm
     tle.write_text(tle.read_text().replace("GPS TEST", "GPS RENAMED"))
     (report,) = run_nights(archive, [night])
     ran = {r.stage for r in report.results if r.status == "ran"}
-    assert ran == {"predict", "triangulate", "report"}
+    assert ran == {"predict", "triangulate", "orbits", "report"}  # orbits: the catalog sets
 
 
 def test_a_change_that_changes_no_output_stops_where_it_stops(small_night, tmp_path):
@@ -86,7 +86,8 @@ def test_a_change_that_changes_no_output_stops_where_it_stops(small_night, tmp_p
     tle = archive.path("tle", night=night)
     tle.write_text(tle.read_text() + "\n")  # same element sets: same predictions
     (report,) = run_nights(archive, [night])
-    assert {r.stage for r in report.results if r.status == "ran"} == {"predict"}
+    # orbits reads the element sets too (to compare orbits with them)
+    assert {r.stage for r in report.results if r.status == "ran"} == {"predict", "orbits"}
 
 
 def test_make_night_redoes_only_what_changed(small_night, tmp_path):

@@ -18,7 +18,7 @@ from schemas import write_manifest
 from stages.base import Connection, Stage, StageDeclarationError
 from stages.starmatch.stage import CalibrateStage
 
-STEREO = ["pair", "difference", "rematch", "predict", "triangulate", "report"]
+STEREO = ["pair", "difference", "rematch", "predict", "triangulate", "orbits", "report"]
 
 
 @pytest.fixture

@@ -76,29 +76,55 @@ class FitResult:
     converged: bool
 
 
-def _whitened(x, obs: Observations, tau, model, rows):
-    """Whitened residual vector and Jacobian of the rows ``rows`` (bool, m)."""
-    states, phi = propagate(x, obs.t_s[rows] - tau[rows], model, with_stm=True)
-    g = view(states, obs.station_km[rows], obs.station_km_s[rows])
+@dataclass(frozen=True)
+class _Sky:
+    """Rows' angular residuals (radians) on the measured tangent plane, with the plane's
+    basis, the apparent motion's direction ``a`` (components on e_ra, e_dec) and the sigmas
+    along it and across."""
+
+    e_ra: np.ndarray
+    e_dec: np.ndarray
+    d_ra: np.ndarray
+    d_dec: np.ndarray
+    a: np.ndarray
+    s_along: np.ndarray
+    s_cross: np.ndarray
+
+    def along_cross(self):
+        """The whitened along-track and cross-track residuals."""
+        a0, a1 = self.a[:, 0], self.a[:, 1]
+        return ((a0 * self.d_ra + a1 * self.d_dec) / self.s_along,
+                (-a1 * self.d_ra + a0 * self.d_dec) / self.s_cross)
+
+
+def _sky(g, obs: Observations, rows) -> _Sky:
     e_ra, e_dec = tangent_basis(obs.ra_deg[rows], obs.dec_deg[rows])
-    u_meas = np.cross(e_ra, e_dec)  # the measured direction (e_ra x e_dec = unit vector)
-    dv = g.unit - u_meas
+    dv = g.unit - np.cross(e_ra, e_dec)  # e_ra x e_dec is the measured unit vector
     a = np.stack([np.sum(g.along * e_ra, -1), np.sum(g.along * e_dec, -1)], -1)
     a /= np.linalg.norm(a, axis=-1, keepdims=True)
-    c = np.stack([-a[:, 1], a[:, 0]], -1)
     s_cross = obs.sigma_cross_arcsec[rows] * ARCSEC
     s_along = np.fmax(obs.sigma_along_arcsec[rows], obs.sigma_cross_arcsec[rows]) * ARCSEC
+    return _Sky(e_ra, e_dec, np.sum(dv * e_ra, -1), np.sum(dv * e_dec, -1), a, s_along,
+                s_cross)
+
+
+def _whitened(x, obs: Observations, tau, model, rows):
+    """Whitened residual vector and Jacobian of the rows ``rows`` (bool, m), and which
+    entries are measured."""
+    states, phi = propagate(x, obs.t_s[rows] - tau[rows], model, with_stm=True)
+    g = view(states, obs.station_km[rows], obs.station_km_s[rows])
+    sky = _sky(g, obs, rows)
     # unit-vector partials: du/dr = (I - u u^T) / rho, times dr/dx0 = Phi[:3]
     proj = (np.eye(3)[None] - g.unit[:, :, None] * g.unit[:, None, :]) / g.range_km[:, None, None]
     du = proj @ phi[:, :3, :]  # (k, 3, 6)
-    d_ra, d_dec = np.sum(dv * e_ra, -1), np.sum(dv * e_dec, -1)
-    j_ra, j_dec = np.einsum("ki,kij->kj", e_ra, du), np.einsum("ki,kij->kj", e_dec, du)
-    res, jac = [], []
-    for vec, s in ((a, s_along), (c, s_cross)):
-        res.append((vec[:, 0] * d_ra + vec[:, 1] * d_dec) / s)
-        jac.append((vec[:, :1] * j_ra + vec[:, 1:] * j_dec) / s[:, None])
-    res.append((g.range_km - obs.range_km[rows]) / obs.sigma_range_km[rows])
-    jac.append(np.einsum("ki,kij->kj", g.unit, phi[:, :3, :]) / obs.sigma_range_km[rows][:, None])
+    j_ra = np.einsum("ki,kij->kj", sky.e_ra, du)
+    j_dec = np.einsum("ki,kij->kj", sky.e_dec, du)
+    a = sky.a
+    z_along, z_cross = sky.along_cross()
+    res = [z_along, z_cross, (g.range_km - obs.range_km[rows]) / obs.sigma_range_km[rows]]
+    jac = [(a[:, :1] * j_ra + a[:, 1:] * j_dec) / sky.s_along[:, None],
+           (-a[:, 1:] * j_ra + a[:, :1] * j_dec) / sky.s_cross[:, None],
+           np.einsum("ki,kij->kj", g.unit, phi[:, :3, :]) / obs.sigma_range_km[rows][:, None]]
     r, j = np.concatenate(res), np.concatenate(jac)
     ok = np.isfinite(r)
     return np.where(ok, r, 0.0), np.where(ok[:, None], j, 0.0), ok
@@ -109,23 +135,18 @@ def residuals(x, obs: Observations, model: ForceModel) -> Residuals:
     tau = _light_times(x, obs, model)
     states = propagate(x, obs.t_s - tau, model)
     g = view(states, obs.station_km, obs.station_km_s)
-    e_ra, e_dec = tangent_basis(obs.ra_deg, obs.dec_deg)
-    dv = g.unit - np.cross(e_ra, e_dec)
-    d_ra, d_dec = np.sum(dv * e_ra, -1), np.sum(dv * e_dec, -1)
-    a = np.stack([np.sum(g.along * e_ra, -1), np.sum(g.along * e_dec, -1)], -1)
-    a /= np.linalg.norm(a, axis=-1, keepdims=True)
-    s_cross = obs.sigma_cross_arcsec * ARCSEC
-    s_along = np.fmax(obs.sigma_along_arcsec, obs.sigma_cross_arcsec) * ARCSEC
+    every = np.ones(len(obs.t_s), bool)
+    sky = _sky(g, obs, every)
+    a = sky.a
     # the sigma of each sky axis: C = a a^T s_along^2 + c c^T s_cross^2
-    var_ra = a[:, 0] ** 2 * s_along ** 2 + a[:, 1] ** 2 * s_cross ** 2
-    var_dec = a[:, 1] ** 2 * s_along ** 2 + a[:, 0] ** 2 * s_cross ** 2
-    z_al = (a[:, 0] * d_ra + a[:, 1] * d_dec) / s_along
-    z_cr = (-a[:, 1] * d_ra + a[:, 0] * d_dec) / s_cross
+    var_ra = a[:, 0] ** 2 * sky.s_along ** 2 + a[:, 1] ** 2 * sky.s_cross ** 2
+    var_dec = a[:, 1] ** 2 * sky.s_along ** 2 + a[:, 0] ** 2 * sky.s_cross ** 2
+    z_along, z_cross = sky.along_cross()
     d_rng = g.range_km - obs.range_km
     z_rng = d_rng / obs.sigma_range_km
-    z_max = np.nanmax(np.abs(np.stack([z_al, z_cr, z_rng])), axis=0)
-    return Residuals(d_ra / ARCSEC, d_dec / ARCSEC, d_rng, d_ra / np.sqrt(var_ra),
-                     d_dec / np.sqrt(var_dec), z_rng, z_max, states)
+    z_max = np.nanmax(np.abs(np.stack([z_along, z_cross, z_rng])), axis=0)
+    return Residuals(sky.d_ra / ARCSEC, sky.d_dec / ARCSEC, d_rng, sky.d_ra / np.sqrt(var_ra),
+                     sky.d_dec / np.sqrt(var_dec), z_rng, z_max, states)
 
 
 def _light_times(x, obs, model, iterations: int = 2) -> np.ndarray:
