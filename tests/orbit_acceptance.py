@@ -16,7 +16,7 @@ from orbit_truth import STATIONS, element_set, retarded, simulated_track, truth_
 from scipy.stats import chi2
 from sgp4.api import Satrec
 
-from algorithms.orbits import OrbitsConfig, fit_track, propagate
+from algorithms.orbits import OrbitsConfig, fit_track, force_model, propagate
 from geometry import Station
 
 SITES = {"left": Station("feleacu", *STATIONS["feleacu"]),
@@ -65,11 +65,7 @@ def figures(satnum: int, start: str, minutes: float, seed: int,
     err = orbit.fit.state - truth_gcrs(l1, l2, orbit.epoch.reshape(1))[0]
     cov = orbit.fit.covariance
     dt = (later - orbit.epoch).to_value(u.s)
-    bodies_cfg = cfg if cfg is not None else OrbitsConfig()
-    from algorithms.orbits.dynamics import ForceModel
-    from algorithms.orbits.frames import third_bodies
-    model = ForceModel(with_j2=bodies_cfg.j2, bodies=third_bodies(orbit.epoch, -60.0, dt + 60)
-                       if bodies_cfg.third_body else None)
+    model = force_model(cfg if cfg is not None else OrbitsConfig(), orbit.epoch, 0.0, dt)
     state, phi = propagate(orbit.fit.state, [dt], model, with_stm=True)
     cov_6h = (phi[0] @ cov @ phi[0].T)[:3, :3]
     err_6h = state[0, :3] - truth_gcrs(l1, l2, later.reshape(1))[0, :3]

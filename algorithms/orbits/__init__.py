@@ -12,9 +12,9 @@ from .elements import ElementSet, fit_element_set, osculating_elements
 from .fit import FitResult, Observations, fit_orbit
 from .iod import gibbs, herrick_gibbs, initial_state
 from .propagate import propagate
-from .track import TrackOrbit, fit_track, track_observations
+from .track import TrackOrbit, fit_track, force_model, track_observations
 
 __all__ = ["ElementSet", "FitResult", "ForceModel", "Observations", "OrbitsConfig",
-           "TrackOrbit", "fit_element_set", "fit_orbit", "fit_track", "gibbs",
+           "TrackOrbit", "fit_element_set", "fit_orbit", "fit_track", "force_model", "gibbs",
            "herrick_gibbs", "initial_state", "osculating_elements", "propagate", "ric_basis",
            "ric_difference", "track_observations"]

@@ -30,7 +30,7 @@ from .iod import initial_state
 from .observe import C_KM_S
 from .propagate import propagate
 
-__all__ = ["TrackOrbit", "fit_track", "track_observations"]
+__all__ = ["TrackOrbit", "fit_track", "force_model", "track_observations"]
 
 SIDES = ("left", "right")
 MAX_ELEMENT_SAMPLES_IN_PASS = 40
@@ -46,6 +46,14 @@ class TrackOrbit:
     residuals: pd.DataFrame  # per detection and station (the orbit_residuals columns)
     catalog_ric_rms_km: tuple[float, float, float] | None
     far_from_elements: bool
+
+
+def force_model(cfg: OrbitsConfig, epoch: Time, t_first_s: float, t_last_s: float):
+    """The force model of ``cfg`` for propagating an orbit of ``epoch`` from ``t_first_s`` to
+    ``t_last_s`` seconds after it (the Moon's and the Sun's ephemeris splined over that span,
+    a minute beyond): what the fit used, for whoever propagates its orbits (exports)."""
+    bodies = third_bodies(epoch, t_first_s - 60.0, t_last_s + 60.0) if cfg.third_body else None
+    return ForceModel(with_j2=cfg.j2, bodies=bodies)
 
 
 def _tuple_time(values) -> Time:
@@ -130,9 +138,7 @@ def fit_track(dets: pd.DataFrame, sites: dict[str, Station], satnum: int,
     x0 = propagate(x_iod, [(epoch - t_em[i2]).to_value(u.s)], ForceModel(with_j2=False))[0]
     obs, _ = track_observations(dets, sites, epoch)
     span = (t_obs[-1] - epoch).to_value(u.s) + cfg.elements_after_h * 3600.0
-    bodies = (third_bodies(epoch, (t_obs[0] - epoch).to_value(u.s) - 60.0, span + 60.0)
-              if cfg.third_body else None)
-    model = ForceModel(with_j2=cfg.j2, bodies=bodies)
+    model = force_model(cfg, epoch, (t_obs[0] - epoch).to_value(u.s), span)
     fit = fit_orbit(obs, x0, model, cfg.reject_sigmas, cfg.max_reject_rounds)
     n = len(dets)
     left = fit.residuals.emission_states[:n]  # the orbit at the left station's light time

@@ -20,6 +20,7 @@ NEEDED = ("t_obs", "ra_left_deg", "dec_left_deg", "ra_right_deg", "dec_right_deg
           "sigma_left_arcsec", "sigma_right_arcsec", "sigma_along_arcsec", "range_left_km",
           "range_right_km", "sigma_range_km", "x_ecef_km", "y_ecef_km", "z_ecef_km")
 KEY = ["pair_id", "x_left", "y_left"]
+MAX_SATNUM = 339_999  # the largest an element set's five columns hold (alpha-5: Z9999)
 
 
 @register_stage
@@ -91,6 +92,9 @@ def orbit_rows(unit: str, track, rows: pd.DataFrame, stations: dict[str, Station
     if len(rows) < cfg.min_detections:
         return _failed(unit, track, len(rows), f"{len(rows)} detections, fewer than "
                        f"{cfg.min_detections}"), empty
+    if not (str(track.object_id).isdigit() and 0 < int(track.object_id) <= MAX_SATNUM):
+        return _failed(unit, track, len(rows), f"object id {track.object_id!r} is no catalog "
+                       "number an element set can carry"), empty
     satnum = int(track.object_id)
     tle = catalog.get(satnum) if bool(track.correlated) else None
     try:
