@@ -27,7 +27,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 __all__ = ["EARTH_RADIUS_KM", "GM_EARTH_KM3_S2", "GM_MOON_KM3_S2", "GM_SUN_KM3_S2", "J2",
-           "ForceModel", "ThirdBodies", "acceleration", "acceleration_gradient"]
+           "ForceModel", "ThirdBodies", "acceleration", "acceleration_gradient", "bodies_at"]
 
 #: EGM96 / WGS84 constants (Vallado Table D-1); the element sets use WGS72 (elements.py)
 GM_EARTH_KM3_S2 = 398_600.4418
@@ -70,18 +70,25 @@ def _third_body(r: np.ndarray, body: np.ndarray, gm: float) -> np.ndarray:
     return gm * (d / np.linalg.norm(d) ** 3 - body / np.linalg.norm(body) ** 3)
 
 
-def acceleration(t_s: float, r: np.ndarray, model: ForceModel) -> np.ndarray:
-    """Acceleration (km/s^2) at time ``t_s`` (seconds from the epoch) and position ``r``."""
+def bodies_at(t_s: float, model: ForceModel) -> tuple | None:
+    """((Moon, GM), (Sun, GM)) at ``t_s`` seconds from the epoch, or None without them:
+    evaluated once per time for :func:`acceleration` and :func:`acceleration_gradient`."""
+    if model.bodies is None:
+        return None
+    return ((model.bodies.moon(t_s), GM_MOON_KM3_S2), (model.bodies.sun(t_s), GM_SUN_KM3_S2))
+
+
+def acceleration(r: np.ndarray, model: ForceModel, bodies: tuple | None) -> np.ndarray:
+    """Acceleration (km/s^2) at position ``r``, ``bodies`` from :func:`bodies_at`."""
     a = -GM_EARTH_KM3_S2 * r / np.linalg.norm(r) ** 3
     if model.with_j2:
         a = a + _j2_acceleration(r)
-    if model.bodies is not None:
-        a = a + _third_body(r, model.bodies.moon(t_s), GM_MOON_KM3_S2)
-        a = a + _third_body(r, model.bodies.sun(t_s), GM_SUN_KM3_S2)
+    for body, gm in bodies or ():
+        a = a + _third_body(r, body, gm)
     return a
 
 
-def acceleration_gradient(t_s: float, r: np.ndarray, model: ForceModel) -> np.ndarray:
+def acceleration_gradient(r: np.ndarray, model: ForceModel, bodies: tuple | None) -> np.ndarray:
     """d(acceleration)/d(position), 3x3 (1/s^2): the central term analytic,
     -mu/r^3 (I - 3 r r^T / r^2); J2 by central differences (0.1 km steps: relative error
     ~1e-8 of a term itself ~1e-3 of the central one); the tidal terms analytic,
@@ -93,10 +100,8 @@ def acceleration_gradient(t_s: float, r: np.ndarray, model: ForceModel) -> np.nd
         cols = [(_j2_acceleration(r + h * e) - _j2_acceleration(r - h * e)) / (2 * h)
                 for e in np.eye(3)]
         g = g + np.array(cols).T
-    if model.bodies is not None:
-        for body, gm in ((model.bodies.moon(t_s), GM_MOON_KM3_S2),
-                         (model.bodies.sun(t_s), GM_SUN_KM3_S2)):
-            d = body - r
-            dn = np.linalg.norm(d)
-            g = g + gm / dn ** 3 * (3.0 * np.outer(d, d) / dn ** 2 - np.eye(3))
+    for body, gm in bodies or ():
+        d = body - r
+        dn = np.linalg.norm(d)
+        g = g + gm / dn ** 3 * (3.0 * np.outer(d, d) / dn ** 2 - np.eye(3))
     return g

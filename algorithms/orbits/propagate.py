@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .dynamics import ForceModel, acceleration, acceleration_gradient
+from .dynamics import ForceModel, acceleration, acceleration_gradient, bodies_at
 
 __all__ = ["propagate"]
 
@@ -22,14 +22,15 @@ ATOL = 1e-9  # km and km/s: ~1 micron, below rtol at these sizes
 def _rhs(model: ForceModel, with_stm: bool):
     def f(t, y):
         r, v = y[:3], y[3:6]
+        bodies = bodies_at(t, model)
         out = np.empty_like(y)
         out[:3] = v
-        out[3:6] = acceleration(t, r, model)
+        out[3:6] = acceleration(r, model, bodies)
         if with_stm:
             phi = y[6:].reshape(6, 6)
             dphi = np.empty((6, 6))
             dphi[:3] = phi[3:]
-            dphi[3:] = acceleration_gradient(t, r, model) @ phi[:3]
+            dphi[3:] = acceleration_gradient(r, model, bodies) @ phi[:3]
             out[6:] = dphi.ravel()
         return out
     return f

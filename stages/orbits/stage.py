@@ -102,6 +102,8 @@ def orbit_rows(unit: str, track, rows: pd.DataFrame, stations: dict[str, Station
     except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
         return _failed(unit, track, len(rows), f"fit failed: {exc}"), empty
     fit, ric = orbit.fit, orbit.catalog_ric_rms_km
+    if not fit.converged:
+        return _failed(unit, track, len(rows), "the least-squares fit did not converge"), empty
     n_rejected = int((~fit.used).sum())
     row = {
         "track_id": unit, "object_id": track.object_id, "correlated": bool(track.correlated),
