@@ -522,3 +522,41 @@ TRACK_DETECTIONS = register(ArtifactType(
     sort_by=("track_id", "t_obs")))
 
 __all__ += ["TRACKS", "TRACK_DETECTIONS"]
+
+# --- orbits (issue 18) ---
+# The orbits stage (stages/orbits) fits each track's detections. Orbit states are GCRS, used
+# as EME2000 (the frame bias, ~0.02", is below the data).
+
+ORBITS = register(ArtifactType(
+    "orbits", "parquet", ("night",), "{night}/orbits/orbits.parquet",
+    "one row per track: the fitted orbit's epoch state (GCRS = EME2000, km and km/s) and its "
+    "6x6 covariance (row-major), the fit's weighted rms and 3-D rms against the triangulated "
+    "positions, the SGP4 element set fitted to it, and for an identified track its radial / "
+    "in-track / cross-track rms against the catalog element set over the pass",
+    schema=_schema(
+        ("track_id", s), ("object_id", s), ("correlated", b), ("status", s),
+        ("reason", s, True), ("epoch", UTC_TS, True),
+        ("x_km", f64, True), ("y_km", f64, True), ("z_km", f64, True),
+        ("vx_km_s", f64, True), ("vy_km_s", f64, True), ("vz_km_s", f64, True),
+        ("covariance", pa.list_(f64), True), ("n_obs", i32), ("rms_weighted", f64, True),
+        ("rms_3d_km", f64, True), ("tle_line1", s, True), ("tle_line2", s, True),
+        ("cat_radial_rms_km", f64, True), ("cat_intrack_rms_km", f64, True),
+        ("cat_crosstrack_rms_km", f64, True), ("flag", s, True),
+    ),
+    sort_by=("track_id",)))
+
+ORBIT_RESIDUALS = register(ArtifactType(
+    "orbit_residuals", "parquet", ("night",), "{night}/orbits/residuals.parquet",
+    "one row per detection and station of a fitted track: orbit minus measured RA (times "
+    "cos Dec) and Dec [arcsec] and range [km], the same over their sigmas, the orbit minus "
+    "the triangulated position (GCRS axes, km), and whether the fit used the detection "
+    "(false: rejected as an outlier)",
+    schema=_schema(
+        ("track_id", s), ("pair_id", s), ("t_obs", UTC_TS), ("station", s),
+        ("d_ra_arcsec", f64, True), ("d_dec_arcsec", f64, True), ("d_range_km", f64, True),
+        ("z_ra", f64, True), ("z_dec", f64, True), ("z_range", f64, True),
+        ("dx_km", f64), ("dy_km", f64), ("dz_km", f64), ("used", b),
+    ),
+    sort_by=("track_id", "t_obs", "station")))
+
+__all__ += ["ORBITS", "ORBIT_RESIDUALS"]

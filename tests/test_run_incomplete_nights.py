@@ -18,7 +18,8 @@ from schemas import write_manifest
 from stages.base import Connection, Stage, StageDeclarationError
 from stages.starmatch.stage import CalibrateStage
 
-STEREO = ["pair", "difference", "rematch", "predict", "triangulate", "report", "tracks"]
+STEREO = ["pair", "difference", "rematch", "predict", "triangulate", "report", "tracks",
+          "orbits"]
 
 
 @pytest.fixture
