@@ -18,8 +18,8 @@ from schemas import write_manifest
 from stages.base import Connection, Stage, StageDeclarationError
 from stages.starmatch.stage import CalibrateStage
 
-STEREO = ["pair", "difference", "rematch", "predict", "triangulate", "report", "tracks",
-          "orbits"]
+STEREO = ["pair", "difference", "rematch", "predict", "triangulate", "tracks", "orbits",
+          "report"]
 
 
 @pytest.fixture
