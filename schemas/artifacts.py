@@ -25,8 +25,9 @@ __all__ = [
 ]
 
 #: The dimensions an artifact can vary over, in path order. ``ext`` is the file extension of a
-#: binary artifact (lower case, no dot: ``jpg``, ``cr2``), recorded in its data id.
-DIMENSIONS = ("night", "station", "frame", "pair", "region", "object", "ext")
+#: binary artifact (lower case, no dot: ``jpg``, ``cr2``), recorded in its data id. ``track``
+#: is a track id of the ``tracks`` table (one object, one pass: ``T0001``).
+DIMENSIONS = ("night", "station", "frame", "pair", "region", "object", "track", "ext")
 
 #: ``binary``: opaque bytes kept as they came (a camera's original file); the type's
 #: dimensions include ``ext`` and its template ends with ``.{ext}``.

@@ -482,3 +482,76 @@ PLAN_RECORD = register(ArtifactType(
     "replaced"))
 
 __all__ += ["PLAN_WINDOWS", "PLAN_CHART", "PLAN_RECORD"]
+
+# --- tracks, orbits and exports (issue 18; the contracts of /work/wt/ISSUE18_PLAN.md) ---
+# `tracks`: one row per track (one object, one pass), identified or not: track_id "T0001".. by
+# start time; object_id the catalog number of the identified object, or for an uncorrelated
+# track its own number from 90000 up (as stvid gives unknowns). `track_detections`: one row per
+# detection in a track, keyed to `detections` by (pair_id, x_left, y_left), at the time its
+# position refers to (t_obs). `orbits`: one row per track, the fitted epoch state (GCRS, taken
+# as EME2000), its 6x6 covariance (row-major, km and km/s) and the SGP4 element set fitted to
+# it (catalog number = object_id).
+
+TRACKS = register(ArtifactType(
+    "tracks", "parquet", ("night",), "{night}/tracks/tracks.parquet",
+    "per track (one object, one pass): the object id (catalog number, or 90000 up for an "
+    "uncorrelated track), correlated, region, detections, start and end, status and reason",
+    schema=_schema(
+        ("track_id", s), ("object_id", s), ("correlated", b), ("region", s),
+        ("n_detections", i32), ("t_start", UTC_TS), ("t_end", UTC_TS), ("status", s),
+        ("reason", s, True),
+    ),
+    sort_by=("track_id",)))
+
+TRACK_DETECTIONS = register(ArtifactType(
+    "track_detections", "parquet", ("night",), "{night}/tracks/detections.parquet",
+    "per detection in a track: the track, the detection's key in detections (pair_id, "
+    "x_left, y_left), the time its position refers to and its own identification",
+    schema=_schema(
+        ("track_id", s), ("pair_id", s), ("x_left", f64), ("y_left", f64),
+        ("t_obs", UTC_TS), ("object_id", s, True),
+    ),
+    sort_by=("track_id", "t_obs")))
+
+ORBITS = register(ArtifactType(
+    "orbits", "parquet", ("night",), "{night}/orbits/orbits.parquet",
+    "per track: the fitted orbit (epoch state in GCRS = EME2000, km and km/s, its 6x6 "
+    "covariance row-major), fit quality, the SGP4 element set fitted to it, and its "
+    "comparison with the catalog element set (identified tracks)",
+    schema=_schema(
+        ("track_id", s), ("object_id", s), ("correlated", b), ("status", s),
+        ("reason", s, True), ("epoch", UTC_TS), ("x_km", f64), ("y_km", f64), ("z_km", f64),
+        ("vx_km_s", f64), ("vy_km_s", f64), ("vz_km_s", f64), ("covariance", pa.list_(f64)),
+        ("n_obs", i32), ("rms_weighted", f64), ("rms_3d_km", f64), ("tle_line1", s),
+        ("tle_line2", s), ("cat_radial_rms_km", f64, True), ("cat_intrack_rms_km", f64, True),
+        ("cat_crosstrack_rms_km", f64, True), ("flag", s, True),
+    ),
+    sort_by=("track_id",)))
+
+__all__ += ["TRACKS", "TRACK_DETECTIONS", "ORBITS"]
+
+# `skyrange export NIGHT --format iod|tdm|oem|tle` writes here unless --out says elsewhere
+# (pipelines/commands/export.py): files for other tools, made from the tables above, not read
+# by any stage. `object` is "all" for an export of every object, else the one --object chose.
+
+EXPORT_IOD = register(ArtifactType(
+    "export_iod", "text", ("night", "station", "object"),
+    "{night}/exports/iod/{station}_{object}.iod",
+    "a station's positions as IOD lines (SeeSat-L; angle format 2, epoch J2000), one line per "
+    "detection of the tracks exported"))
+
+EXPORT_TDM = register(ArtifactType(
+    "export_tdm", "text", ("night", "station", "track"),
+    "{night}/exports/tdm/{track}_{station}.tdm",
+    "a track seen from one station as a CCSDS TDM 2.0 (KVN): RA/Dec (EME2000) and the "
+    "triangulated range (km) at each detection's time"))
+
+EXPORT_OEM = register(ArtifactType(
+    "export_oem", "text", ("night", "track"), "{night}/exports/oem/{track}.oem",
+    "a track's fitted orbit as a CCSDS OEM 2.0 (KVN): EME2000 states and the covariance"))
+
+EXPORT_TLE = register(ArtifactType(
+    "export_tle", "text", ("night", "object"), "{night}/exports/tle/{object}.tle",
+    "the fitted SGP4 element sets of the exported tracks, three lines each (name line first)"))
+
+__all__ += ["EXPORT_IOD", "EXPORT_TDM", "EXPORT_OEM", "EXPORT_TLE"]

@@ -9,6 +9,7 @@ Example::
     [[stations]]
     id = "feleacu"
     side = "left"                      # its role in a stereo pair
+    cospar_id = 1234                   # optional: the COSPAR station number (IOD exports)
     lat_deg = 46.710139
     lon_deg = 23.593539
     height_m = 743.0
@@ -86,6 +87,9 @@ class StationSpec:
     height_m: float
     side: str | None = None
     camera: CameraSpec = field(default_factory=CameraSpec)
+    #: the station's four-digit COSPAR number, as observers report under (SeeSat-L IOD lines,
+    #: columns 17-20); optional: ``skyrange export --format iod`` warns without it
+    cospar_id: int | None = None
 
 
 @dataclass(frozen=True)
@@ -266,6 +270,10 @@ def parse_station(st: object, where: str, path: object) -> StationSpec:
     side = _get(st, "side", str, where, path, None)
     if side not in (None, "left", "right"):
         raise ManifestError(path, f"{where}: side must be 'left' or 'right', got {side!r}")
+    cospar = _get(st, "cospar_id", int, where, path, None)
+    if cospar is not None and not 0 < cospar <= 9999:
+        raise ManifestError(path, f"{where}: cospar_id must be a station number of at most four "
+                                  f"digits (1 to 9999), got {cospar!r}")
     return StationSpec(
         id=_id(_get(st, "id", str, where, path), "station id", where, path),
         lat_deg=_range(_get(st, "lat_deg", float, where, path), -90, 90, "lat_deg", where,
@@ -274,7 +282,7 @@ def parse_station(st: object, where: str, path: object) -> StationSpec:
                        path),
         height_m=_range(_get(st, "height_m", float, where, path), -1000, 10000, "height_m",
                         where, path),
-        side=side, camera=camera)
+        side=side, camera=camera, cospar_id=cospar)
 
 
 def parse_manifest(data: dict, path: object = "<night.toml>") -> NightManifest:
@@ -355,8 +363,8 @@ def write_manifest(path: str | os.PathLike, manifest: NightManifest) -> Path:
 # Station files: what a station's frames lack
 # --------------------------------------------------------------------------------------------
 
-_STATION_KEYS = {"id", "lat_deg", "lon_deg", "height_m", "side", "camera", "time_source",
-                 "time_uncertainty_s", "clock_offset_s", "site_tolerance_km"}
+_STATION_KEYS = {"id", "lat_deg", "lon_deg", "height_m", "side", "camera", "cospar_id",
+                 "time_source", "time_uncertainty_s", "clock_offset_s", "site_tolerance_km"}
 _CAMERA_KEYS = {"instrume", "telescop", "width_px", "height_px", "focal_px", "focal_mm",
                 "pixel_um", "shutter_lag_s", "mirrored", "bayer_pattern", "black_level_adu",
                 "saturation_adu", "focal_calibrated"}
