@@ -126,10 +126,10 @@ def iod_lines(obs: pd.DataFrame, station_number: int, sky: str = "G") -> str:
     missing = [c for c in IOD_COLUMNS if c not in obs.columns]
     if missing:
         raise ValueError(f"IOD observations lack the columns {missing}")
-    order = obs.assign(_t=pd.to_datetime(obs["t_obs"], utc=True)).sort_values(
-        ["_t", "object_id"], kind="stable")
+    order = obs.assign(t_utc=pd.to_datetime(obs["t_obs"], utc=True)).sort_values(
+        ["t_utc", "object_id"], kind="stable")
     lines = [iod_line(object_id=r.object_id, intl_designator=r.intl_designator,
-                      station_number=station_number, t_obs=r._t, ra_deg=float(r.ra_deg),
+                      station_number=station_number, t_obs=r.t_utc, ra_deg=float(r.ra_deg),
                       dec_deg=float(r.dec_deg), sigma_arcsec=float(r.sigma_arcsec),
                       time_unc_s=float(np.float64(r.time_unc_s)), sky=sky)
              for r in order.itertuples(index=False)]

@@ -43,7 +43,7 @@ def tdm_kvn(obs: pd.DataFrame, *, track_id: str, station: str, object_id: str,
         raise ValueError(f"track {track_id} from {station}: no observations to write")
     if exptime_s is not None and not (math.isfinite(exptime_s) and exptime_s > 0):
         raise ValueError(f"track {track_id}: exposure {exptime_s!r} s must be > 0")
-    obs = obs.assign(_t=pd.to_datetime(obs["t_obs"], utc=True)).sort_values("_t", kind="stable")
+    obs = obs.assign(t_utc=pd.to_datetime(obs["t_obs"], utc=True)).sort_values("t_utc", kind="stable")
     has_range = bool(np.isfinite(obs["range_km"].to_numpy(float)).any())
     lines = [kvn("CCSDS_TDM_VERS", "2.0"), *comment_lines(comments),
              kvn("CREATION_DATE", ccsds_time(creation_utc)), kvn("ORIGINATOR", originator),
@@ -51,8 +51,8 @@ def tdm_kvn(obs: pd.DataFrame, *, track_id: str, station: str, object_id: str,
     if has_range:
         lines += comment_lines([RANGE_COMMENT])
     lines += [kvn("TRACK_ID", track_id), kvn("TIME_SYSTEM", "UTC"),
-              kvn("START_TIME", ccsds_time(obs["_t"].iloc[0])),
-              kvn("STOP_TIME", ccsds_time(obs["_t"].iloc[-1])),
+              kvn("START_TIME", ccsds_time(obs["t_utc"].iloc[0])),
+              kvn("STOP_TIME", ccsds_time(obs["t_utc"].iloc[-1])),
               kvn("PARTICIPANT_1", station), kvn("PARTICIPANT_2", object_id),
               kvn("MODE", "SEQUENTIAL"), kvn("PATH", "2,1"), kvn("TIMETAG_REF", "RECEIVE")]
     if exptime_s is not None:
@@ -63,7 +63,7 @@ def tdm_kvn(obs: pd.DataFrame, *, track_id: str, station: str, object_id: str,
     lines += [kvn("ANGLE_TYPE", "RADEC"), kvn("REFERENCE_FRAME", "EME2000"), "META_STOP",
               "DATA_START"]
     for r in obs.itertuples(index=False):
-        t = ccsds_time(r._t)
+        t = ccsds_time(r.t_utc)
         ra, dec, rng = float(r.ra_deg), float(r.dec_deg), float(r.range_km)
         if not (math.isfinite(ra) and -90.0 <= dec <= 90.0):
             raise ValueError(f"track {track_id} from {station} at {t}: RA/Dec ({ra}, {dec}) "
