@@ -31,6 +31,8 @@ def sample_table(schema: pa.Schema, rows: int = 3) -> pa.Table:
             cols[f.name] = pa.array([1.5 * (i + 1) for i in range(rows)], type=t)
         elif pa.types.is_integer(t):
             cols[f.name] = pa.array(list(range(rows, 0, -1)), type=t)
+        elif pa.types.is_list(t):  # e.g. orbits.covariance, 36 values a row
+            cols[f.name] = pa.array([[0.5 * (i + 1)] * 36 for i in range(rows)], type=t)
         elif pa.types.is_boolean(t):
             cols[f.name] = pa.array([i % 2 == 0 for i in range(rows)], type=t)
         else:

@@ -52,6 +52,13 @@ def test_manifest_parses_stations_regions_and_schedule(tmp_path):
     assert m.schedule[0].cadence_s == 8.0
 
 
+def test_a_stations_cospar_number_is_optional_and_kept(tmp_path):
+    m = read_manifest(_write(tmp_path, GOOD.replace('side = "left"',
+                                                    'side = "left"\ncospar_id = 4171')))
+    assert (m.station("feleacu").cospar_id, m.station("marisel").cospar_id) == (4171, None)
+    assert read_manifest(write_manifest(tmp_path / "again.toml", m)) == m
+
+
 def test_manifest_round_trips(tmp_path, manifest):
     path = write_manifest(tmp_path / "night.toml", manifest)
     assert read_manifest(path) == manifest
@@ -70,6 +77,10 @@ def test_manifest_round_trips(tmp_path, manifest):
     (lambda t: t.replace('tle_file = "tle.txt"', 'tle_file = "/etc/passwd"'),
      "inside the night folder"),
     (lambda t: t + "\n[[[broken", "not valid TOML"),
+    (lambda t: t.replace('side = "left"', 'side = "left"\ncospar_id = 12345'),
+     "cospar_id must be a station number of at most four digits"),
+    (lambda t: t.replace('side = "left"', 'side = "left"\ncospar_id = "2007"'),
+     "key 'cospar_id' must be int"),
 ])
 def test_invalid_manifest_is_refused_naming_file_and_key(tmp_path, edit, message):
     path = _write(tmp_path, edit(GOOD))

@@ -43,7 +43,8 @@ def tdm_kvn(obs: pd.DataFrame, *, track_id: str, station: str, object_id: str,
         raise ValueError(f"track {track_id} from {station}: no observations to write")
     if exptime_s is not None and not (math.isfinite(exptime_s) and exptime_s > 0):
         raise ValueError(f"track {track_id}: exposure {exptime_s!r} s must be > 0")
-    obs = obs.assign(t_utc=pd.to_datetime(obs["t_obs"], utc=True)).sort_values("t_utc", kind="stable")
+    obs = obs.assign(t_utc=pd.to_datetime(obs["t_obs"], utc=True))
+    obs = obs.sort_values("t_utc", kind="stable")
     has_range = bool(np.isfinite(obs["range_km"].to_numpy(float)).any())
     lines = [kvn("CCSDS_TDM_VERS", "2.0"), *comment_lines(comments),
              kvn("CREATION_DATE", ccsds_time(creation_utc)), kvn("ORIGINATOR", originator),
