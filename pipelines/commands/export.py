@@ -39,6 +39,11 @@ __all__ = ["register", "cmd_export", "export_files", "FORMATS", "UNASSIGNED_STAT
 
 FORMATS = ("iod", "tdm", "oem", "tle")
 
+#: What a TDM's time tags are (the detections' t_obs, issue 18).
+_TIME_TAGS = ("time tags: the time each position refers to, the middle of the exposure for a "
+              "whole streak, the middle of the part measured for a streak cut by the frame's "
+              "edge or a star")
+
 #: The IOD station number of a station whose manifest entry has no ``cospar_id`` (warned).
 UNASSIGNED_STATION = 9999
 
@@ -96,7 +101,7 @@ def _tdm(archive, night, manifest, tracks, scope, warn, created):
                            object_id=str(track.object_id), exptime_s=exptime,
                            creation_utc=created,
                            comments=(f"skyrange night {night}, track {track.track_id} from "
-                                     f"station {st.id}",))
+                                     f"station {st.id}", _TIME_TAGS))
             files.append(("export_tdm", {"station": st.id, "track": track.track_id}, text))
     return files
 
