@@ -560,3 +560,29 @@ ORBIT_RESIDUALS = register(ArtifactType(
     sort_by=("track_id", "t_obs", "station")))
 
 __all__ += ["ORBITS", "ORBIT_RESIDUALS"]
+
+# `skyrange export NIGHT --format iod|tdm|oem|tle` writes here unless --out says elsewhere
+# (pipelines/commands/export.py): files for other tools, made from the tables above, not read
+# by any stage. `object` is "all" for an export of every object, else the one --object chose.
+
+EXPORT_IOD = register(ArtifactType(
+    "export_iod", "text", ("night", "station", "object"),
+    "{night}/exports/iod/{station}_{object}.iod",
+    "a station's positions as IOD lines (SeeSat-L; angle format 2, epoch J2000), one line per "
+    "detection of the tracks exported"))
+
+EXPORT_TDM = register(ArtifactType(
+    "export_tdm", "text", ("night", "station", "track"),
+    "{night}/exports/tdm/{track}_{station}.tdm",
+    "a track seen from one station as a CCSDS TDM 2.0 (KVN): RA/Dec (EME2000) and the "
+    "triangulated range (km) at each detection's time"))
+
+EXPORT_OEM = register(ArtifactType(
+    "export_oem", "text", ("night", "track"), "{night}/exports/oem/{track}.oem",
+    "a track's fitted orbit as a CCSDS OEM 2.0 (KVN): EME2000 states and the covariance"))
+
+EXPORT_TLE = register(ArtifactType(
+    "export_tle", "text", ("night", "object"), "{night}/exports/tle/{object}.tle",
+    "the fitted SGP4 element sets of the exported tracks, three lines each (name line first)"))
+
+__all__ += ["EXPORT_IOD", "EXPORT_TDM", "EXPORT_OEM", "EXPORT_TLE"]
