@@ -14,9 +14,12 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
+from algorithms.orbits import OrbitsConfig
 from schemas import Archive, read_table
 from schemas.frames import read_raw_header
 from schemas.manifest import NightManifest
+
+from .currency import read_stage_record
 
 __all__ = ["TRUE_TIME_COLUMNS", "read_tracks", "read_orbits", "station_observations",
            "FrameFacts", "frame_facts", "international_designators", "track_exptime_s"]
@@ -65,21 +68,37 @@ def read_orbits(archive: Archive, night: str, tracks: pd.DataFrame) -> pd.DataFr
     return ok.sort_values("track_id").reset_index(drop=True)
 
 
+def track_times(archive: Archive, night: str) -> dict[str, pd.DatetimeIndex]:
+    """Per track, the distinct times (t_obs) of its detections, increasing."""
+    links = _table(archive, night, "track_detections", "tracks")
+    return {k: pd.DatetimeIndex(sorted(set(g.t_obs))) for k, g in links.groupby("track_id")}
+
+
+def orbits_config(archive: Archive, night: str):
+    """The orbits stage's parameters its last run recorded (its force model), else the
+    defaults."""
+    record = read_stage_record("orbits", archive, night) or {}
+    known = {f for f in OrbitsConfig.__dataclass_fields__}
+    params = {k: v for k, v in (record.get("params") or {}).items() if k in known}
+    try:
+        return OrbitsConfig(**params)
+    except TypeError:  # a record of another version's parameters
+        return OrbitsConfig()
+
+
 def _detections(archive: Archive, night: str) -> pd.DataFrame:
-    """The detections table with its true-time columns (checked here: the contract's columns
-    by :func:`read_table`, the issue-18 ones by name)."""
-    base = _table(archive, night, "detections", "triangulate")
+    """The detections table with its true-time columns; a table made before detections had
+    them is refused with what to do."""
     path = archive.path("detections", night=night)
-    names = pq.ParquetFile(path).schema_arrow.names
-    missing = [c for c in TRUE_TIME_COLUMNS if c not in names]
-    if missing:
-        raise ValueError(f"night {night}: the detections table ({path}) lacks "
-                         f"{', '.join(missing)}: it was made before positions carried their "
-                         f"true times; run the triangulate stage again (skyrange run {night})")
-    extra = [c for c in TRUE_TIME_COLUMNS if c not in base.columns]
-    if extra:
-        base = pd.concat([base, pq.read_table(path, columns=extra).to_pandas()], axis=1)
-    return base
+    if path.is_file():
+        names = pq.ParquetFile(path).schema_arrow.names
+        missing = [c for c in TRUE_TIME_COLUMNS if c not in names]
+        if missing:
+            raise ValueError(f"night {night}: the detections table ({path}) lacks "
+                             f"{', '.join(missing)}: it was made before positions carried "
+                             f"their true times; run the triangulate stage again (skyrange "
+                             f"run {night})")
+    return _table(archive, night, "detections", "triangulate")
 
 
 def station_observations(archive: Archive, night: str, manifest: NightManifest,

@@ -10,7 +10,6 @@ import shutil
 import astropy.units as u
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from astropy.coordinates import GCRS, ITRS, TEME, CartesianRepresentation, EarthLocation
@@ -64,21 +63,15 @@ def _tables(archive: Archive):
         "z_ecef_km": truth.z_ecef_km, "range_left_km": truth.range_left_km,
         "range_right_km": truth.range_right_km, "epipolar_dist_px": 0.2,
         "sigma_range_km": 8.0, "object_id": truth.object_id, "sigma_time_px": 0.0})
-    table = conform_table("detections", det)
     ra_l, dec_l = _directions(truth, m.left)
     ra_r, dec_r = _directions(truth, m.right)
     cut = np.where(np.arange(len(truth)) == 2, "edge", None)
-    extra = {"t_obs": pa.array(truth.t_mid + pd.to_timedelta(np.where(cut == "edge", 1.2345, 0),
-                                                              unit="s"),
-                               type=pa.timestamp("ns", tz="UTC")),
-             "ra_left_deg": ra_l, "dec_left_deg": dec_l, "ra_right_deg": ra_r,
-             "dec_right_deg": dec_r, "sigma_left_arcsec": np.full(len(truth), 1.1),
-             "sigma_right_arcsec": np.full(len(truth), 1.3),
-             "sigma_along_arcsec": np.where(cut == "edge", 7.5, np.nan),
-             "cut": pa.array(cut, type=pa.string())}
-    for name, values in extra.items():
-        table = table.append_column(name, pa.array(values) if not isinstance(values, pa.Array)
-                                    else values)
+    det = det.assign(
+        t_obs=truth.t_mid + pd.to_timedelta(np.where(cut == "edge", 1.2345, 0), unit="s"),
+        ra_left_deg=ra_l, dec_left_deg=dec_l, ra_right_deg=ra_r, dec_right_deg=dec_r,
+        sigma_left_arcsec=1.1, sigma_right_arcsec=1.3,
+        sigma_along_arcsec=np.where(cut == "edge", 7.5, np.nan), cut=cut)
+    table = conform_table("detections", det)
     path = archive.path("detections", night=NIGHT)
     path.parent.mkdir(parents=True, exist_ok=True)
     pq.write_table(table, path)
@@ -214,8 +207,12 @@ def test_oem_per_orbit_parses_back_to_the_fitted_state_and_covariance(archive, c
         seg = ndm_io.NdmIo().from_path(archive.path("export_oem", night=NIGHT,
                                                     track=o.track_id)).body.segment[0]
         assert seg.metadata.object_name == ("90001" if o.correlated else "UCT 90002")
-        (sv,) = seg.data.state_vector
-        assert abs((pd.Timestamp(sv.epoch, tz="UTC") - o.epoch).total_seconds()) < 1e-3
+        states = seg.data.state_vector
+        links = pd.read_parquet(archive.path("track_detections", night=NIGHT))
+        times = sorted(set(links.t_obs[links.track_id == o.track_id]))
+        assert [pd.Timestamp(sv.epoch, tz="UTC").round("ms") for sv in states] == [
+            t.round("ms") for t in times]
+        sv = states[0]  # the fit's epoch is the track's first detection here
         want = [o.x_km, o.y_km, o.z_km, o.vx_km_s, o.vy_km_s, o.vz_km_s]
         got = [getattr(sv, k).value for k in names]
         assert np.abs(np.subtract(got[:3], want[:3])).max() * 1000 < 1.0
@@ -226,6 +223,23 @@ def test_oem_per_orbit_parses_back_to_the_fitted_state_and_covariance(archive, c
             for j in range(i + 1):
                 assert getattr(c, f"c{names[i]}_{names[j]}").value == pytest.approx(cov[i, j],
                                                                                     rel=1e-9)
+
+
+def test_oem_states_at_the_detection_times_follow_the_orbit(archive, capsys):
+    """Propagated by the fit's force model; here the orbit is an SGP4 state, so SGP4 itself
+    (TEME -> GCRS by astropy) is the independent check, over the pass's minutes."""
+    assert _export(archive, capsys, "--format", "oem")[0] == 0
+    orbits = pd.read_parquet(archive.path("orbits", night=NIGHT))
+    for o in orbits.itertuples():
+        seg = ndm_io.NdmIo().from_path(archive.path("export_oem", night=NIGHT,
+                                                    track=o.track_id)).body.segment[0]
+        sat = Satrec.twoline2rv(o.tle_line1, o.tle_line2)
+        for sv in seg.data.state_vector[1:]:
+            t = Time(pd.Timestamp(sv.epoch).to_datetime64(), scale="utc")
+            _, r, _ = sat.sgp4(t.jd1, t.jd2)
+            rotation = _gcrs(np.eye(3) * 1e4, t, TEME).T / 1e4
+            got = np.array([sv.x.value, sv.y.value, sv.z.value])
+            assert np.linalg.norm(got - rotation @ np.array(r)) < 0.5  # km
 
 
 def test_tle_file_reads_back_with_sgp4(archive, capsys):

@@ -35,8 +35,6 @@ def sample_table(schema: pa.Schema, rows: int = 3) -> pa.Table:
             cols[f.name] = pa.array([[0.5 * (i + 1)] * 36 for i in range(rows)], type=t)
         elif pa.types.is_boolean(t):
             cols[f.name] = pa.array([i % 2 == 0 for i in range(rows)], type=t)
-        elif pa.types.is_list(t):  # of floats (the orbits' covariance)
-            cols[f.name] = pa.array([[0.5 * (i + 1), -1.0] for i in range(rows)], type=t)
         else:
             cols[f.name] = pa.array([f"{f.name}-{rows - i}" for i in range(rows)], type=t)
     return pa.table(cols, schema=schema)

@@ -20,17 +20,21 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from astropy.time import Time
 
 from algorithms.exports import international_designator, iod_lines, oem_kvn, tdm_kvn, tle_text
+from algorithms.orbits import force_model, propagate
 from schemas import Archive, write_artifact
 
 from ..export_inputs import (
     frame_facts,
     international_designators,
+    orbits_config,
     read_orbits,
     read_tracks,
     station_observations,
     track_exptime_s,
+    track_times,
 )
 from ..locks import night_lock
 from .common import reports_errors
@@ -117,22 +121,29 @@ def _oem_object_id(line1: str, number: str) -> str:
 
 
 def _oem(archive, night, manifest, tracks, scope, warn, created):
-    """One OEM per fitted orbit: the fitted state at its epoch and its covariance. (States at
-    the detection times need the orbit propagator of ``algorithms.orbits``, issue 18 part B:
-    ``oem_kvn`` takes any epochs and states.)"""
+    """One OEM per fitted orbit: its states at the track's detection times (t_obs; the fit's
+    force model, :func:`algorithms.orbits.propagate`) and its covariance at the fit's epoch."""
     orbits = read_orbits(archive, night, tracks)
     by_track = {t.track_id: t for t in tracks.itertuples(index=False)}
+    times, cfg = track_times(archive, night), orbits_config(archive, night)
     files = []
     for o in orbits.itertuples(index=False):
         track = by_track[o.track_id]
-        state = np.array([[o.x_km, o.y_km, o.z_km, o.vx_km_s, o.vy_km_s, o.vz_km_s]], float)
-        text = oem_kvn([o.epoch], state, np.asarray(o.covariance, float),
-                       object_name=_name(track),
+        epoch = Time(pd.Timestamp(o.epoch).tz_convert(None).to_datetime64(), scale="utc")
+        when = times.get(o.track_id, pd.DatetimeIndex([o.epoch]))
+        t_s = (Time(when.tz_convert(None).to_numpy("datetime64[ns]"), scale="utc")
+               - epoch).to_value("s")
+        state0 = np.array([o.x_km, o.y_km, o.z_km, o.vx_km_s, o.vy_km_s, o.vz_km_s], float)
+        states = propagate(state0, t_s, force_model(cfg, epoch, float(t_s.min()),
+                                                    float(t_s.max())))
+        text = oem_kvn(list(when), states, np.asarray(o.covariance, float),
+                       covariance_epoch=o.epoch, object_name=_name(track),
                        object_id=_oem_object_id(o.tle_line1, str(o.object_id)),
                        creation_utc=created,
                        comments=(f"skyrange night {night}, track {o.track_id}: the orbit "
                                  f"fitted to its {o.n_obs} observations (angles from both "
-                                 "stations and triangulated ranges), at its epoch",))
+                                 "stations and triangulated ranges), at its detections' times; "
+                                 "the covariance at the fit's epoch",))
         files.append(("export_oem", {"track": o.track_id}, text))
     return files
 
