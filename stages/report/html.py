@@ -10,16 +10,17 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["render_report", "range_plot", "calibration_plot", "cutout_figure", "focal_section",
-           "table_html"]
+           "figure", "png_data_uri", "table_html"]
 
 
-def _png(fig) -> str:
+def png_data_uri(fig) -> str:
+    """The figure as an embeddable PNG (no software tag: the same figure, the same bytes)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90, metadata={"Software": None})
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _figure(**kw):
+def figure(**kw):
     """A figure of its own, drawn with Agg, without pyplot: pyplot's figure registry is
     global and not thread-safe, and figures are drawn in threads (nights side by side in one
     process, a multi-threaded dask worker)."""
@@ -33,7 +34,7 @@ def _figure(**kw):
 
 def range_plot(name: str, frames: pd.DataFrame) -> str:
     """Range against time: predicted (line) and measured (dots, 1-sigma bars), Figs. 16-18."""
-    fig = _figure(figsize=(6.0, 3.2))
+    fig = figure(figsize=(6.0, 3.2))
     ax = fig.subplots()
     vis = frames[frames.in_both].sort_values("t_mid")
     det = frames[frames.detected].sort_values("t_mid")
@@ -49,11 +50,11 @@ def range_plot(name: str, frames: pd.DataFrame) -> str:
     ax.legend(loc="best", fontsize=8)
     # fixed margins for this figure size: tight_layout measures every text, ~40 ms a figure
     fig.subplots_adjust(left=0.14, right=0.97, bottom=0.16, top=0.9)
-    return _png(fig)
+    return png_data_uri(fig)
 
 
 def calibration_plot(cal: pd.DataFrame) -> str:
-    fig = _figure(figsize=(6.0, 3.0))
+    fig = figure(figsize=(6.0, 3.0))
     ax = fig.subplots()
     for station, g in cal.groupby("station"):
         g = g.sort_values("t_mid")
@@ -66,11 +67,11 @@ def calibration_plot(cal: pd.DataFrame) -> str:
     ax.legend(loc="best", fontsize=8)
     fig.autofmt_xdate()
     fig.subplots_adjust(left=0.12, right=0.97, bottom=0.24, top=0.95)
-    return _png(fig)
+    return png_data_uri(fig)
 
 
 def cutout_figure(title: str, left: np.ndarray, right: np.ndarray, pl, pr) -> str:
-    fig = _figure(figsize=(4.0, 2.2))
+    fig = figure(figsize=(4.0, 2.2))
     axes = fig.subplots(1, 2)
     for ax, img, pt, side in ((axes[0], left, pl, "left"), (axes[1], right, pr, "right")):
         lo, hi = np.percentile(img, [5, 99.5]) if img.size else (0, 1)
@@ -81,7 +82,7 @@ def cutout_figure(title: str, left: np.ndarray, right: np.ndarray, pl, pr) -> st
         ax.set_yticks([])
     fig.suptitle(title, fontsize=8)
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.8, wspace=0.06)
-    return _png(fig)
+    return png_data_uri(fig)
 
 
 def focal_section(stations: pd.DataFrame, figures: list[tuple[str, bytes]]) -> str:

@@ -12,6 +12,7 @@ from schemas import get_artifact
 
 from ..base import Connection, Stage, param, register_stage
 from .html import calibration_plot, cutout_figure, focal_section, range_plot, render_report
+from .orbits import residual_plot, with_orbits
 from .plan import with_plan
 from .tables import false_detections, frame_table, object_table
 from .timing import night_timing_warnings, with_timing_warnings
@@ -30,7 +31,8 @@ class ReportStage(Stage):
     """Range comparison per object and frame (Table 2, Figs. 16-18) and the night report."""
 
     name = "report"
-    version = "3"  # 3: a warning for each station whose clock is too coarse for ranging
+    # 3: a warning for each station whose clock is too coarse for ranging; 4: tracks and orbits
+    version = "4"
     inputs = {
         "pairs": Connection("pairs", "pairs and their regions"),
         "predictions": Connection("predictions", "predicted ranges and in-field flags; "
@@ -51,6 +53,12 @@ class ReportStage(Stage):
                                               "demand) has run", optional=True),
         "focal_figures": Connection("focal_figure", "its figures (Fig. 3-like)",
                                     optional=True),
+        "tracks": Connection("tracks", "the night's tracks, catalog and uncorrelated: shown "
+                             "when the tracks stage ran", optional=True),
+        "orbits": Connection("orbits", "each track's fitted orbit and element set",
+                             optional=True),
+        "orbit_residuals": Connection("orbit_residuals", "residual plots per track",
+                                      optional=True),
         "plan_windows": Connection("plan_windows", "the night's plan (skyrange plan): shown "
                                    "when present", prerequisite=True, optional=True),
         "plan_chart": Connection("plan_chart", "the plan's sky chart: shown when present",
@@ -75,6 +83,9 @@ class ReportStage(Stage):
         if _calibration(io) is not None:
             out.append("calibration")
         out += [f"cutout-{i:04d}" for i in range(len(self._cutout_rows(io, t.detections)))]
+        orbits = _orbits(io)
+        if orbits is not None and io.refs("orbit_residuals"):
+            out += [f"residuals-{k}" for k in sorted(orbits.track_id[orbits.status == "ok"])]
         return out
 
     def run_unit(self, io, unit):
@@ -86,6 +97,10 @@ class ReportStage(Stage):
             return {"png": range_plot(f"{r['name']} ({r.object_id})", g), "name": r["name"]}
         if kind == "calibration":
             return {"png": calibration_plot(_calibration(io))}
+        if kind == "residuals":
+            res = io.table("orbit_residuals")
+            obj = _orbits(io).set_index("track_id").object_id.get(index)
+            return {"png": residual_plot(index, str(obj), res[res.track_id == index])}
         d = self._cutout_rows(io, t.detections).iloc[int(index)]
         return {"png": self._cutout(io, d)}
 
@@ -103,6 +118,9 @@ class ReportStage(Stage):
         page = render_report(io.night, t.objects, t.frames, t.status, plots, cal_png,
                              cutouts, false_detections(t.frames), predicted=t.predicted,
                              focal_html=_focal_section(io))
+        residuals = [(u.partition("-")[2], by_unit[u]["png"]) for u in sorted(by_unit)
+                     if u.startswith("residuals-")]
+        page = with_orbits(page, io.table("tracks"), _orbits(io), residuals)
         io.write("html", with_plan(self._timing_warned(io, page, t.detections),
                                    *self._plan(io)))
 
@@ -194,6 +212,11 @@ def _focal_section(io) -> str | None:
         return None
     figures = [(ref["station"], io.read(ref)) for ref in io.refs("focal_figures")]
     return focal_section(io.read(refs[0]).to_pandas(), figures)
+
+
+def _orbits(io) -> pd.DataFrame | None:
+    """The night's fitted orbits (None when the orbits stage has not run)."""
+    return io.table("orbits")
 
 
 def _calibration(io) -> pd.DataFrame | None:
