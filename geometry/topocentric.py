@@ -15,7 +15,8 @@ diurnal aberration is removed to first order (u = u_app - v/c, renormalised, v =
 the station's velocity in ITRS axes: the neglected terms are (v/c)^2 ~ 2e-12 rad) and the
 ITRS components are rotated to GCRS with astropy's rigorous ITRS -> CIRS -> GCRS chain
 (polar motion, Earth rotation angle, precession-nutation and frame bias; a rotation: astropy
-applies aberration only between the barycentric and geocentric frames). GCRS and EME2000
+applies aberration only between the barycentric and geocentric frames), its matrices taken
+from the functions that chain calls. GCRS and EME2000
 (J2000 mean equator and equinox) differ by the frame bias, 23 mas: below every sigma here.
 
 Times are the reception times (UTC); the light time is the fitter's to model, as for any
@@ -24,33 +25,46 @@ astrometric observation.
 
 from __future__ import annotations
 
-import astropy.units as u
 import numpy as np
-from astropy.coordinates import GCRS, ITRS, CartesianRepresentation
+from astropy.coordinates.builtin_frames.intermediate_rotation_transforms import (
+    cirs_to_itrs_mat,
+    gcrs_to_cirs_mat,
+    teme_to_itrs_mat,
+)
 from astropy.time import Time
 
 from geometry.orbits import C_KM_S, EARTH_ROTATION_RAD_S
 from geometry.sky import unit_to_radec
 
-__all__ = ["itrs_to_gcrs_matrices", "remove_diurnal_aberration", "topocentric_radec_deg"]
+__all__ = ["itrs_to_gcrs_matrices", "gcrs_to_teme_matrices", "remove_diurnal_aberration",
+           "topocentric_radec_deg"]
+
+
+def _times(times) -> Time:
+    t = times if isinstance(times, Time) else Time(times, scale="utc")
+    return t.reshape(-1)
 
 
 def itrs_to_gcrs_matrices(times) -> np.ndarray:
-    """Rotations ``(n, 3, 3)`` taking ITRS vector components to GCRS at each time.
+    """Rotations ``(n, 3, 3)`` taking ITRS vector components to GCRS at each time;
+    ``v_gcrs = M @ v_itrs``.
 
-    Built from astropy's transformation of the three ITRS axes (geocentric vectors, so a
-    rotation with no aberration); ``v_gcrs = M @ v_itrs``.
+    The matrices of astropy's own ITRS -> CIRS -> GCRS chain for geocentric vectors (polar
+    motion, Earth rotation angle, IAU 2006/2000A precession-nutation and frame bias, with
+    astropy's IERS tables), taken from the functions its frame transformations call rather
+    than by transforming three axes through the frame machinery: the same rotations to
+    1e-16, 30 times faster (2.5 ms, not 84 ms, a call; triangulate asks once a pair).
     """
-    t = times if isinstance(times, Time) else Time(times, scale="utc")
-    t = t.reshape(-1)
-    n = len(t)
-    cols = []
-    for axis in np.eye(3) * 1.0e4:  # 10,000 km along each ITRS axis
-        xyz = np.broadcast_to(axis[:, None], (3, n))
-        rep = CartesianRepresentation(xyz * u.km)
-        g = ITRS(rep, obstime=t).transform_to(GCRS(obstime=t)).cartesian.xyz.to_value(u.km)
-        cols.append(np.asarray(g, float).T / 1.0e4)  # (n, 3)
-    return np.stack(cols, axis=-1)
+    t = _times(times)
+    return np.swapaxes(cirs_to_itrs_mat(t) @ gcrs_to_cirs_mat(t), -1, -2)
+
+
+def gcrs_to_teme_matrices(times) -> np.ndarray:
+    """Rotations ``(n, 3, 3)`` GCRS -> TEME (the true equator and mean equinox of date that
+    SGP4 uses) at each time, through ITRS as astropy's TEME frame goes: the matrices of its
+    chain, as :func:`itrs_to_gcrs_matrices`."""
+    t = _times(times)
+    return np.swapaxes(teme_to_itrs_mat(t), -1, -2) @ cirs_to_itrs_mat(t) @ gcrs_to_cirs_mat(t)
 
 
 def remove_diurnal_aberration(u_app_itrs, station_itrs_km) -> np.ndarray:

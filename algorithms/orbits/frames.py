@@ -2,48 +2,24 @@
 (the element sets' frame), station positions and velocities in GCRS, and the Moon's and the
 Sun's GCRS positions for the force model.
 
-Rotations are evaluated once per time by transforming the basis vectors (as
-:func:`geometry.teme_to_itrs_matrices` does), so many positions at one time cost one
-transform.
+The rotations are geometry's (:func:`geometry.topocentric.itrs_to_gcrs_matrices` and
+:func:`~geometry.topocentric.gcrs_to_teme_matrices`: the matrices of astropy's own chains), so
+many positions at one time cost one matrix.
 """
 
 from __future__ import annotations
 
 import astropy.units as u
 import numpy as np
-from astropy.coordinates import GCRS, ITRS, TEME, CartesianRepresentation, EarthLocation, get_body
+from astropy.coordinates import EarthLocation, get_body
 from astropy.time import Time
 from scipy.interpolate import CubicSpline
+
+from geometry.topocentric import gcrs_to_teme_matrices, itrs_to_gcrs_matrices
 
 from .dynamics import ThirdBodies
 
 __all__ = ["gcrs_to_teme_matrices", "itrs_to_gcrs_matrices", "station_gcrs", "third_bodies"]
-
-
-def _basis_rotations(frame_from, frame_to, t: Time) -> np.ndarray:
-    """(n, 3, 3) matrices M with v_to = M v_from, from transformed basis vectors."""
-    t = t.reshape(-1)
-    basis = np.broadcast_to(np.eye(3), (len(t), 3, 3))
-    rep = CartesianRepresentation(np.moveaxis(basis, -1, 0) * u.km, copy=False)
-    src = frame_from(rep, obstime=t[:, None])
-    if frame_to is GCRS:  # a direction: the GCRS origin is the geocentre, as ITRS's and TEME's
-        dst = src.transform_to(GCRS(obstime=t[:, None]))
-    else:
-        dst = src.transform_to(frame_to(obstime=t[:, None]))
-    out = dst.cartesian.xyz.to_value(u.km)
-    return np.moveaxis(out, 0, -2)
-
-
-def itrs_to_gcrs_matrices(times: Time) -> np.ndarray:
-    """Rotations ITRS -> GCRS per time (n, 3, 3): polar motion, Earth rotation,
-    precession-nutation (IAU 2006/2000A in astropy)."""
-    return _basis_rotations(ITRS, GCRS, times)
-
-
-def gcrs_to_teme_matrices(times: Time) -> np.ndarray:
-    """Rotations GCRS -> TEME per time (n, 3, 3) (astropy's TEME frame: the true equator
-    and mean equinox of date that SGP4 uses)."""
-    return np.swapaxes(_basis_rotations(TEME, GCRS, times), -1, -2)
 
 
 def station_gcrs(lat_deg: float, lon_deg: float, height_m: float, times: Time):
