@@ -547,17 +547,18 @@ ORBITS = register(ArtifactType(
 
 ORBIT_RESIDUALS = register(ArtifactType(
     "orbit_residuals", "parquet", ("night",), "{night}/orbits/residuals.parquet",
-    "one row per detection and station of a fitted track: orbit minus measured RA (times "
-    "cos Dec) and Dec [arcsec] and range [km], the same over their sigmas, the orbit minus "
-    "the triangulated position (GCRS axes, km), and whether the fit used the detection "
-    "(false: rejected as an outlier)",
+    "one row per detection (pair_id, x_left, y_left: its key in detections) and station of a "
+    "fitted track: orbit minus measured RA (times cos Dec) and Dec [arcsec] and range [km], "
+    "the same over their sigmas, the orbit minus the triangulated position (GCRS axes, km), "
+    "and whether the fit used the detection (false: rejected as an outlier)",
     schema=_schema(
-        ("track_id", s), ("pair_id", s), ("t_obs", UTC_TS), ("station", s),
-        ("d_ra_arcsec", f64, True), ("d_dec_arcsec", f64, True), ("d_range_km", f64, True),
+        ("track_id", s), ("pair_id", s), ("x_left", f64), ("y_left", f64), ("t_obs", UTC_TS),
+        ("station", s), ("d_ra_arcsec", f64, True), ("d_dec_arcsec", f64, True),
+        ("d_range_km", f64, True),
         ("z_ra", f64, True), ("z_dec", f64, True), ("z_range", f64, True),
         ("dx_km", f64), ("dy_km", f64), ("dz_km", f64), ("used", b),
     ),
-    sort_by=("track_id", "t_obs", "station")))
+    sort_by=("track_id", "t_obs", "station", "x_left", "y_left")))
 
 __all__ += ["ORBITS", "ORBIT_RESIDUALS"]
 

@@ -91,7 +91,8 @@ def test_the_orbit_is_closer_to_the_truth_than_the_detections(uncatalogued):
     archive, night = uncatalogued
     res = pd.read_parquet(archive.path("orbit_residuals", night=night))
     det = pd.read_parquet(archive.path("detections", night=night)).sort_values("t_obs")
-    left = res[res.station == res.station.iloc[0]].sort_values("t_obs")
+    key = ["pair_id", "x_left", "y_left"]
+    left = det[key].merge(res[res.station == res.station.iloc[0]], on=key)  # det's order
     t = Time(det.t_obs.dt.tz_convert(None).to_numpy("datetime64[ns]"), scale="utc")
     itrs = ITRS(CartesianRepresentation(det[["x_ecef_km", "y_ecef_km", "z_ecef_km"]]
                                         .to_numpy().T, unit="km"), obstime=t)

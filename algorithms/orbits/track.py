@@ -159,6 +159,9 @@ def fit_track(dets: pd.DataFrame, sites: dict[str, Station], satnum: int,
     table = pd.DataFrame({
         "pair_id": np.tile(dets["pair_id"].to_numpy(object), 2) if "pair_id" in dets
         else None,
+        # the detection's key (a split streak gives a track two detections in one pair)
+        "x_left": np.tile(dets["x_left"].to_numpy(float), 2) if "x_left" in dets else np.nan,
+        "y_left": np.tile(dets["y_left"].to_numpy(float), 2) if "y_left" in dets else np.nan,
         "t_obs": np.tile(dets["t_obs"].to_numpy(), 2),
         "station": np.repeat([sites[s].name for s in SIDES], n),
         "d_ra_arcsec": res.d_ra_arcsec, "d_dec_arcsec": res.d_dec_arcsec,

@@ -28,7 +28,7 @@ class OrbitsStage(Stage):
     """An orbit, its covariance, residuals and an SGP4 element set per track."""
 
     name = "orbits"
-    version = "1"
+    version = "2"  # 2: residuals carry the detection key (x_left, y_left)
     inputs = {
         "manifest": Connection("night_manifest", "the stations", prerequisite=True),
         "tle": Connection("tle", "the catalog element sets, only to compare an identified "
