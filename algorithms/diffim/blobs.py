@@ -177,11 +177,14 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
     edge = np.bincount(g, weights=np.asarray(near_edge, float), minlength=G) > 0
     tent = (np.bincount(g, weights=np.asarray(tentative, float), minlength=G) > 0
             if tentative is not None else np.zeros(G, bool))
-    nfrag = np.array([len(np.unique(fragments[g == k])) for k in range(G)])
+    # fragments per object: the distinct (object, fragment label) pairs
+    frag = np.asarray(fragments, np.int64)
+    nfrag = np.bincount(np.unique(g * (int(frag.max()) + 1) + frag) // (int(frag.max()) + 1),
+                        minlength=G)
     angle = np.degrees(theta)
     angle = np.where(angle <= -90.0, angle + 180.0, angle)
     tmid = 0.5 * (tmin + tmax)
-    table = pd.DataFrame({
+    columns = {
         "n_px": n.astype(np.int64), "n_fragments": nfrag,
         "x_px": mx + tmid * ct, "y_px": my + tmid * st,
         "xw_px": xw, "yw_px": yw, "angle_deg": angle,
@@ -191,8 +194,10 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
         "mean_dnu": _group_sum(g, d, G) / n, "peak_dnu": peak,
         "bbox_x0": bx0, "bbox_y0": by0, "bbox_x1": bx1, "bbox_y1": by1,
         "touches_edge": edge, "tentative": tent,
-    })
-    table = table.sort_values(["n_px", "y_px", "x_px"], ascending=[False, True, True],
-                              kind="stable").reset_index(drop=True)
-    table.insert(0, "blob_id", np.arange(len(table), dtype=np.int64))
-    return table[BLOB_COLUMNS]
+    }
+    # by decreasing size, then y, then x (a stable sort: ties keep their order); in numpy,
+    # the DataFrame made once (pandas' sort and column moves cost ~1.5 ms a side)
+    order = np.lexsort((columns["x_px"], columns["y_px"], -columns["n_px"]))
+    table = {"blob_id": np.arange(G, dtype=np.int64)}
+    table.update((k, v[order]) for k, v in columns.items())
+    return pd.DataFrame(table, columns=BLOB_COLUMNS)

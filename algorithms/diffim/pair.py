@@ -73,12 +73,17 @@ def _register(stars: dict, src_frame: str, dst_frame: str, cfg: DifferenceConfig
     return reg, None, None
 
 
-def _candidates(objects: pd.DataFrame, pair_id: str, side: str, frame_id: str) -> pd.DataFrame:
-    out = objects.copy()
-    out.insert(0, "frame_id", frame_id)
-    out.insert(0, "side", side)
-    out.insert(0, "pair_id", pair_id)
-    return out[CANDIDATE_COLUMNS]
+def _candidates(results: dict, pair_id: str, frames: dict) -> pd.DataFrame:
+    """The sides' objects as rows of ``candidates`` (pair, side and frame ids in front)."""
+    objects = [res.objects for res in results.values()]
+    if not any(len(o) for o in objects):
+        return pd.DataFrame(columns=CANDIDATE_COLUMNS)
+    out = pd.concat(objects, ignore_index=True)
+    sides = [side for side, res in results.items() for _ in range(len(res.objects))]
+    out.insert(0, "frame_id", [frames[side] for side in sides])
+    out.insert(0, "side", sides)
+    out.insert(0, "pair_id", [pair_id] * len(sides))
+    return out if list(out.columns) == CANDIDATE_COLUMNS else out[CANDIDATE_COLUMNS]
 
 
 def _side_params(params: DifferenceConfig, inp: PairInputs, side: str) -> DifferenceConfig:
@@ -204,10 +209,8 @@ def _pair_tables(row: dict, results: dict, pair_id: str, frames: dict, cfg: Diff
                  ) -> tuple[dict, pd.DataFrame, dict]:
     """The pair's row, its candidates and details, once its sides are detected; a side with
     too many candidates marks the pair for the rematch stage instead."""
-    tables = []
     for side, res in results.items():
         row[f"n_{side}"] = len(res.objects)
-        tables.append(_candidates(res.objects, pair_id, side, frames[side]))
     crowded = {s: len(r.objects) for s, r in results.items()
                if len(r.objects) > cfg.max_candidates}
     if crowded:
@@ -217,8 +220,7 @@ def _pair_tables(row: dict, results: dict, pair_id: str, frames: dict, cfg: Diff
               "matching must re-initialise these frames (cold search), then re-run (the "
               "rematch stage does, once)"))
         return row, pd.DataFrame(columns=CANDIDATE_COLUMNS), results
-    cands = (pd.concat(tables, ignore_index=True) if any(len(t) for t in tables)
-             else pd.DataFrame(columns=CANDIDATE_COLUMNS))
+    cands = _candidates(results, pair_id, frames)
     return row, cands, results
 
 

@@ -31,19 +31,35 @@ def frame_stars(matches: pd.DataFrame, frame_id: str, flag: str = "ok") -> pd.Da
     """The refined pixel positions of one frame's matched stars, indexed by ``star_id``.
 
     ``matches`` has the columns of the ``star_matches`` artifact; only rows with ``flag``
-    (the star matching's "found a star here" flag) and finite positions are kept.
+    (the star matching's "found a star here" flag) and finite positions are kept, the first
+    row of a star seen twice. (In numpy: the pandas filters cost ~2 ms a frame.)
     """
-    rows = matches[(matches["frame_id"] == frame_id) & (matches["flag"] == flag)]
-    rows = rows[np.isfinite(rows["x_px"]) & np.isfinite(rows["y_px"])]
-    return rows.drop_duplicates("star_id").set_index("star_id")[["x_px", "y_px"]].sort_index()
+    x = matches["x_px"].to_numpy(np.float64)
+    y = matches["y_px"].to_numpy(np.float64)
+    keep = ((matches["frame_id"].to_numpy(object) == frame_id)
+            & (matches["flag"].to_numpy(object) == flag) & np.isfinite(x) & np.isfinite(y))
+    ids, first = np.unique(matches["star_id"].to_numpy()[keep], return_index=True)
+    xy = np.column_stack([x[keep][first], y[keep][first]])
+    return pd.DataFrame(xy, columns=_XY, index=pd.Index(ids, name="star_id"))
 
 
 def common_stars(src: pd.DataFrame, dst: pd.DataFrame) -> tuple[np.ndarray, np.ndarray,
                                                                  np.ndarray]:
-    """Stars found in both frames: (star ids, src positions (N, 2), dst positions (N, 2))."""
-    ids = np.intersect1d(src.index.to_numpy(), dst.index.to_numpy())
-    return (ids, src.loc[ids, ["x_px", "y_px"]].to_numpy(float),
-            dst.loc[ids, ["x_px", "y_px"]].to_numpy(float))
+    """Stars found in both frames: (star ids, src positions (N, 2), dst positions (N, 2)).
+
+    ``src``, ``dst`` as :func:`frame_stars` gives them (sorted, unique ``star_id``)."""
+    ids, a, b = np.intersect1d(src.index.to_numpy(), dst.index.to_numpy(),
+                               return_indices=True)
+    return ids, _positions(src)[a], _positions(dst)[b]
+
+
+_XY = ["x_px", "y_px"]
+
+
+def _positions(stars: pd.DataFrame) -> np.ndarray:
+    """(N, 2) x_px, y_px (selecting the columns costs 0.15 ms where they are the only ones)."""
+    return (stars.to_numpy(float) if list(stars.columns) == _XY
+            else stars[_XY].to_numpy(float))
 
 
 @dataclass(frozen=True)
