@@ -24,6 +24,7 @@ from astropy.time import Time
 
 from ._io import atomic_write
 from .errors import FrameError
+from .fits_plain import check_length, plain_cards, plain_header, plain_image
 from .ids import validate_id
 
 __all__ = ["REQUIRED_KEYWORDS", "POINTING_KEYWORDS", "SENSOR_KEYWORDS", "TIME_SOURCES",
@@ -233,14 +234,6 @@ def _data_bytes(hdu) -> int:
     return abs(int(h.get("BITPIX", 8))) // 8 * math.prod(axes) if axes else 0
 
 
-def _check_length(path: object, size: int, need: int) -> None:
-    """A truncated file (a copy cut short, a disk that filled) still has a readable header:
-    only its length tells."""
-    if size < need:
-        raise FrameError(path, f"truncated: the file has {size} bytes, its header announces "
-                               f"{need}")
-
-
 def image_hdu(hdul: fits.HDUList, path: object):
     """The HDU holding the image (the primary, or the first extension with data, compressed
     or not); a FrameError if there is none or the file is cut short."""
@@ -250,7 +243,7 @@ def image_hdu(hdul: fits.HDUList, path: object):
             need = hdu.fileinfo()["datLoc"] + _data_bytes(hdu)
             size = Path(path).stat().st_size if isinstance(path, (str, os.PathLike)) else None
             if size is not None:
-                _check_length(path, size, need)
+                check_length(path, size, need)
             return hdu
     size = Path(path).stat().st_size if isinstance(path, (str, os.PathLike)) else 0
     if size % 2880:
@@ -272,89 +265,10 @@ def open_fits(path: str | os.PathLike):
         raise FrameError(path, f"not a readable FITS file: {exc}") from None
 
 
-_INT = re.compile(r"[+-]?\d+\Z")
-_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([EeDd][+-]?\d+)?\Z")
-
-
-def _card_value(text: str):
-    """The value of a card's value field (after ``= ``), or raise ValueError for anything
-    but a plain string, logical, integer or real (astropy then reads the file)."""
-    field = text.lstrip(" ")
-    if field.startswith("'"):
-        i = 1
-        while True:
-            j = field.find("'", i)
-            if j < 0:
-                raise ValueError("unterminated string")
-            if field[j + 1:j + 2] == "'":
-                i = j + 2
-                continue
-            rest = field[j + 1:].strip(" ")
-            if rest and not rest.startswith("/"):
-                raise ValueError("text after a string")
-            return field[1:j].replace("''", "'").rstrip(" ")
-    token = field.split("/", 1)[0].strip(" ")
-    if token in ("T", "F"):
-        return token == "T"
-    if _INT.match(token):
-        return int(token)
-    if _FLOAT.match(token):
-        return float(token.replace("D", "E").replace("d", "e"))
-    raise ValueError(f"value {token!r}")
-
-
-def _plain_header(path: str | os.PathLike) -> dict | None:
-    """The primary header's values of an uncompressed frame, read without astropy (~50 times
-    faster; every stage that plans a night reads every header). None for anything else: a
-    tile-compressed frame, long-string (CONTINUE) or HIERARCH cards, a value that is not a
-    plain string, logical or number; :func:`read_raw_header` then asks astropy."""
-    values: dict = {}
-    with open(path, "rb") as fh:
-        size = os.fstat(fh.fileno()).st_size
-        blocks = 0
-        while True:
-            block = fh.read(2880)
-            if len(block) < 2880:
-                return None
-            blocks += 1
-            try:
-                text = block.decode("ascii")
-            except UnicodeDecodeError:
-                return None
-            for k in range(0, 2880, 80):
-                card = text[k:k + 80]
-                key = card[:8].rstrip(" ")
-                if key == "END":
-                    break
-                if key in ("CONTINUE", "HIERARCH"):
-                    return None
-                if card[8:10] != "= ":
-                    continue  # COMMENT, HISTORY, blank
-                try:
-                    value = _card_value(card[10:])
-                except ValueError:
-                    return None
-                values.setdefault(key, value)
-            else:
-                if blocks > 64:
-                    return None
-                continue
-            break
-    if values.get("SIMPLE") is not True or values.get("NAXIS") != 2:
-        return None
-    try:
-        need = (blocks * 2880 + abs(int(values["BITPIX"])) // 8 * int(values["NAXIS1"])
-                * int(values["NAXIS2"]))
-    except (KeyError, TypeError, ValueError):
-        return None
-    _check_length(path, size, need)
-    return values
-
-
 def read_raw_header(path: str | os.PathLike) -> FrameHeader:
     """Parse and validate only the header of a raw frame (plain or tile-compressed)."""
     try:
-        values = _plain_header(path)
+        values = plain_header(path)
     except FileNotFoundError:
         raise FrameError(path, "file not found") from None
     except (IsADirectoryError, PermissionError) as exc:
@@ -374,6 +288,9 @@ def read_raw_frame(path: str | os.PathLike) -> tuple[np.ndarray, FrameHeader]:
         Unreadable file, no image, wrong dimensionality or type, or a keyword of the contract
         missing or invalid; the message names the file and the keyword.
     """
+    plain = _plain_frame(path)
+    if plain is not None:
+        return plain
     with open_fits(path) as hdul:
         hdu = image_hdu(hdul, path)
         header = parse_header(hdu.header, path)
@@ -388,6 +305,22 @@ def read_raw_frame(path: str | os.PathLike) -> tuple[np.ndarray, FrameHeader]:
     if image.dtype not in _ALLOWED_DTYPES:
         raise FrameError(path, f"image type {image.dtype} not allowed (uint8, uint16, float32)")
     return image, header
+
+
+def _plain_frame(path) -> tuple[np.ndarray, FrameHeader] | None:
+    """:func:`read_raw_frame` of a plain frame without astropy (:mod:`.fits_plain`, the same
+    pixels and header, a fifth of the time), or None: astropy then reads it, and reports
+    whatever is wrong with it."""
+    if not isinstance(path, (str, os.PathLike)):
+        return None
+    try:
+        cards = plain_cards(path)
+        image = None if cards is None else plain_image(path, *cards)
+    except (OSError, ValueError, FrameError):
+        return None
+    if image is None:
+        return None
+    return image, parse_header(cards[0], path)
 
 
 def write_raw_frame(path: str | os.PathLike, image: np.ndarray, header: FrameHeader,

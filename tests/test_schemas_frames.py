@@ -149,7 +149,8 @@ _TEXT = st.text(st.characters(min_codepoint=32, max_codepoint=126), max_size=40)
 def test_the_fast_header_reader_agrees_with_astropy(tmp_path, frame_header, small_image,
                                                      instrume, telescop, ra, focal, unc,
                                                      extra):
-    from schemas.frames import _plain_header, parse_header
+    from schemas.fits_plain import plain_header
+    from schemas.frames import parse_header
 
     h = dataclasses.replace(frame_header, instrume=instrume, telescop=telescop, ra_deg=ra,
                             focal_px=focal, time_unc_s=unc)
@@ -157,7 +158,7 @@ def test_the_fast_header_reader_agrees_with_astropy(tmp_path, frame_header, smal
     cards["EXTRAKEY"] = extra
     cards["COMMENT"] = "a comment card / with a slash"
     path = write_raw_frame(tmp_path / "f.fits", small_image, h, extra=cards)
-    fast = _plain_header(path)
+    fast = plain_header(path)
     assert fast is not None
     with fits.open(path) as hdul:
         slow = hdul[0].header
@@ -173,16 +174,16 @@ def test_the_fast_header_reader_agrees_with_astropy(tmp_path, frame_header, smal
 def test_the_fast_header_reader_reads_a_quote_before_a_slash_as_the_standard_says():
     """FITS 4.0 sec. 4.2.1.1: '' in a string is one quote, and a slash inside the quotes is
     text. (astropy 7 reads TELESCOP= '''/     ' as "'": the fast reader is the right one.)"""
-    from schemas.frames import _card_value
+    from schemas.fits_plain import card_value
 
-    assert _card_value("'''/     '           / telescope") == "'/"
-    assert _card_value("'a/b' / c") == "a/b"
+    assert card_value("'''/     '           / telescope") == "'/"
+    assert card_value("'a/b' / c") == "a/b"
 
 
 def test_a_long_string_card_is_read_by_astropy_the_same(tmp_path, frame_header, small_image):
-    from schemas.frames import _plain_header
+    from schemas.fits_plain import plain_header
 
     long = dataclasses.replace(frame_header, telescop=("a telescope " * 12).strip())  # CONTINUE
     path = write_raw_frame(tmp_path / "f.fits", small_image, long)
-    assert _plain_header(path) is None
+    assert plain_header(path) is None
     assert read_raw_header(path) == long
