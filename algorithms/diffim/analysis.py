@@ -29,6 +29,7 @@ from .detect import (
     levels_for,
     saturation_level,
     warp_to,
+    warp_window,
 )
 from .saturation import find_saturated
 
@@ -58,7 +59,8 @@ def stereo_background(other: np.ndarray, matrix: np.ndarray, fg_shape: tuple[int
     """
     warped = warp_to(other, matrix, fg_shape)
     k = kernel_radius(params.background_sigma_px, other.dtype)
-    return (gaussian_background(warped, params.background_sigma_px),
+    within = warp_window(matrix, other.shape, fg_shape)  # no data beyond: not blurred
+    return (gaussian_background(warped, params.background_sigma_px, within),
             AffineRegion(matrix, other.shape, fg_shape, k + 1.0, params.dilate_radius_px))
 
 

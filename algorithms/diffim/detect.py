@@ -46,9 +46,10 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from .background import gaussian_background, kernel_radius, no_data_value, warp_to, warp_window
 from .config import DifferenceConfig
 
-__all__ = ["Levels", "disc", "warp_to", "no_data_value", "gaussian_background",
+__all__ = ["Levels", "disc", "warp_to", "warp_window", "no_data_value", "gaussian_background",
            "threshold_image", "star_mask", "difference_rule", "candidate_pixels",
            "levels_for", "sky_and_noise", "saturation_level",
            "AffineRegion", "MaskRegion", "kernel_radius"]
@@ -71,41 +72,6 @@ def disc(radius: int) -> np.ndarray:
     r = int(radius)
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
     return ((xx * xx + yy * yy) <= r * r).astype(np.uint8)
-
-
-def kernel_radius(sigma_px: float, dtype=np.uint8) -> int:
-    """Half size of the Gaussian kernel OpenCV uses for ``sigma_px`` (``ksize=(0, 0)``)."""
-    k = int(round(sigma_px * (3 if np.dtype(dtype) == np.uint8 else 4) * 2 + 1)) | 1
-    return k // 2
-
-
-def warp_to(other: np.ndarray, matrix: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``other`` resampled onto the foreground's pixel grid: ``out(p) = other(matrix @ p)``.
-
-    ``matrix`` (2x3) maps foreground pixels to ``other``'s pixels (for the left side, the
-    left->right star transform); bilinear, sub-pixel. Outside ``other`` it is
-    :func:`no_data_value` (the full scale, or +inf for floats): there the difference of eq. 20
-    is never positive and the background star mask is set, so those pixels, and the smoothing
-    kernel's margin about them, cannot become candidates (see also :class:`AffineRegion`).
-    """
-    h, w = shape
-    return cv2.warpAffine(other, np.asarray(matrix, np.float64), (int(w), int(h)),
-                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=no_data_value(other))
-
-
-def no_data_value(image: np.ndarray) -> float:
-    """The background value where there is no warped counterpart."""
-    if np.issubdtype(image.dtype, np.integer):
-        return float(np.iinfo(image.dtype).max)
-    return float("inf")
-
-
-def gaussian_background(warped: np.ndarray, sigma_px: float) -> np.ndarray:
-    """I_B = I_warped * G (eq. 15), same type as the input."""
-    if sigma_px <= 0:
-        return warped
-    return cv2.GaussianBlur(warped, (0, 0), float(sigma_px), borderType=cv2.BORDER_REFLECT)
 
 
 def sky_and_noise(image: np.ndarray, step: int = 7,
@@ -224,12 +190,10 @@ def _dilated_at(mask_of, image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
     """
     h, w = image.shape
     dy, dx = _disc_offsets(int(radius))
-    out = np.zeros(len(xs), bool)
-    for oy, ox in zip(dy, dx, strict=True):
-        yy = np.clip(ys + oy, 0, h - 1) if oy else ys
-        xx = np.clip(xs + ox, 0, w - 1) if ox else xs
-        out |= mask_of(image[yy, xx])
-    return out
+    # every (pixel, offset) at once: one gather instead of one pass per offset
+    yy = np.clip(ys[:, None] + dy[None, :], 0, h - 1)
+    xx = np.clip(xs[:, None] + dx[None, :], 0, w - 1)
+    return mask_of(image[yy, xx]).any(axis=1)
 
 
 def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,

@@ -81,13 +81,15 @@ class SaturatedStars:
     def __len__(self) -> int:
         return len(self.centre)
 
-    def _nearest(self, xs, ys, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    def _nearest(self, xs, ys, reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per pixel: a saturated pixel within ``reach``?, its star (-1: none), and the
+        distance to the nearest saturated pixel (inf beyond ``reach``)."""
         if self._tree is None:
             self._tree = cKDTree(self.xy)
         d, i = self._tree.query(np.column_stack([xs, ys]).astype(float),
                                 distance_upper_bound=reach + 1e-6)
         hit = np.isfinite(d)
-        return hit, np.where(hit, self.star[np.minimum(i, len(self.xy) - 1)], -1)
+        return hit, np.where(hit, self.star[np.minimum(i, len(self.xy) - 1)], -1), d
 
     def near_core(self, xs, ys) -> np.ndarray:
         """Pixels within ``grow_px`` of a saturated pixel (the blooming)."""
@@ -200,11 +202,8 @@ class SaturatedStars:
         """Per pixel: is it in a star's zone (see the module), and that star (-1: none)."""
         r3 = self.radius ** 3
         reach = self.grow_px + self.gap_px + self.zone_scale * float(r3.max())
-        hit, star = self._nearest(xs, ys, reach)
-        dist = np.full(len(xs), np.inf)
-        if hit.any():
-            d, _ = self._tree.query(np.column_stack([xs[hit], ys[hit]]))
-            dist[hit] = d
+        # the distance to the nearest saturated pixel: within reach, the bounded query's
+        hit, star, dist = self._nearest(xs, ys, reach)
         zone = self.grow_px + self.gap_px + self.zone_scale * r3
         hit &= dist <= zone[np.maximum(star, 0)]
         return hit, np.where(hit, star, -1)

@@ -45,8 +45,8 @@ def background_max(bg: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int) 
     """The background's largest value within ``radius`` px of each pixel (xs, ys), float."""
     h, w = bg.shape
     dy, dx = np.nonzero(disc(int(radius)))
-    out = np.full(len(xs), -np.inf)
-    for oy, ox in zip(dy - radius, dx - radius, strict=True):
-        v = bg[np.clip(ys + oy, 0, h - 1), np.clip(xs + ox, 0, w - 1)].astype(np.float64)
-        out = np.maximum(out, v)
-    return out
+    yy = np.clip(np.asarray(ys)[:, None] + (dy - radius)[None, :], 0, h - 1)
+    xx = np.clip(np.asarray(xs)[:, None] + (dx - radius)[None, :], 0, w - 1)
+    if len(xs) == 0:
+        return np.full(0, -np.inf)
+    return bg[yy, xx].astype(np.float64).max(axis=1)  # one gather: every pixel and offset
