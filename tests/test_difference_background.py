@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from algorithms.diffim.background import gaussian_background, warp_to, warp_window
+from algorithms.diffim.background import gaussian_background, smoothed_warp, warp_to, warp_window
 
 
 def _case(seed: int):
@@ -40,6 +40,7 @@ def test_blurring_the_window_gives_the_whole_frames_blur_bit_for_bit(seed, sigma
     whole = cv2.GaussianBlur(warped, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     part = gaussian_background(warped, sigma, warp_window(matrix, other.shape, shape))
     assert part.dtype == np.uint8 and np.array_equal(part, whole)
+    assert np.array_equal(smoothed_warp(other, matrix, shape, sigma), whole)
 
 
 def test_the_window_of_a_frame_that_covers_all_is_the_whole_frame():

@@ -276,6 +276,17 @@ def test_overlap_region_matches_a_brute_force_test():
     assert reg.fraction() == pytest.approx(brute.mean(), abs=0.01)
 
 
+@pytest.mark.parametrize("angle_deg, tx, ty", [(30, 200, -50), (-93, 380, 410), (0, 0, 0),
+                                               (179, 900, 0)])
+def test_the_overlap_regions_window_holds_every_pixel_it_contains(angle_deg, tx, ty):
+    m = SimilarityTransform(1.0008, np.radians(angle_deg), tx, ty).matrix
+    reg = AffineRegion(m, (300, 400), (300, 400), 4.0)
+    yy, xx = np.mgrid[0:300, 0:400]
+    inside = reg.contains(xx.ravel(), yy.ravel()).reshape(300, 400)
+    y0, y1, x0, x1 = reg.window()
+    assert inside[y0:y1, x0:x1].sum() == inside.sum()
+
+
 # -- one pair, both sides ---------------------------------------------------------------------
 
 

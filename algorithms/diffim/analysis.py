@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from .background import smoothed_warp
 from .blobs import BLOB_COLUMNS, group_fragments, label_pixels, measure_objects
 from .config import DifferenceConfig
 from .detect import (
@@ -28,8 +29,6 @@ from .detect import (
     kernel_radius,
     levels_for,
     saturation_level,
-    warp_to,
-    warp_window,
 )
 from .saturation import find_saturated
 
@@ -48,7 +47,12 @@ class SideResult:
 
 
 def empty_objects() -> pd.DataFrame:
-    return pd.DataFrame(columns=BLOB_COLUMNS)
+    """A side's objects when there are none (a copy of one made once: making an empty
+    DataFrame of 22 columns takes 0.4 ms, most sides have no object)."""
+    return _EMPTY_OBJECTS.copy()
+
+
+_EMPTY_OBJECTS = pd.DataFrame(columns=BLOB_COLUMNS)
 
 
 def stereo_background(other: np.ndarray, matrix: np.ndarray, fg_shape: tuple[int, int],
@@ -57,10 +61,8 @@ def stereo_background(other: np.ndarray, matrix: np.ndarray, fg_shape: tuple[int
 
     ``matrix`` maps this frame's pixels to ``other``'s (the star transform).
     """
-    warped = warp_to(other, matrix, fg_shape)
     k = kernel_radius(params.background_sigma_px, other.dtype)
-    within = warp_window(matrix, other.shape, fg_shape)  # no data beyond: not blurred
-    return (gaussian_background(warped, params.background_sigma_px, within),
+    return (smoothed_warp(other, matrix, fg_shape, params.background_sigma_px),
             AffineRegion(matrix, other.shape, fg_shape, k + 1.0, params.dilate_radius_px))
 
 
@@ -130,7 +132,7 @@ def detect_side(fg: np.ndarray, bg: np.ndarray, region, params: DifferenceConfig
     dropped with the stars' artifacts.
     """
     levels = levels_for(fg, bg, params)
-    xs, ys, d = candidate_pixels(fg, bg, levels, params)
+    xs, ys, d = candidate_pixels(fg, bg, levels, params, region.window())
     keep = region.contains(xs, ys)
     sat = find_saturated(fg, saturation_level(fg, params), params, bg, levels.fg_offset,
                          levels.bg_offset)

@@ -13,7 +13,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["kernel_radius", "warp_to", "no_data_value", "warp_window", "gaussian_background"]
+__all__ = ["kernel_radius", "warp_to", "no_data_value", "warp_window", "gaussian_background",
+           "smoothed_warp"]
 
 
 def kernel_radius(sigma_px: float, dtype=np.uint8) -> int:
@@ -73,17 +74,37 @@ def gaussian_background(warped: np.ndarray, sigma_px: float,
         return warped
     if within is None or warped.dtype != np.uint8:
         return cv2.GaussianBlur(warped, (0, 0), float(sigma_px), borderType=cv2.BORDER_REFLECT)
-    k = kernel_radius(sigma_px, warped.dtype)
-    h, w = warped.shape
+    out = np.full_like(warped, no_data_value(warped))
+    _blur_within(warped, float(sigma_px), within, out)
+    return out
+
+
+def smoothed_warp(other: np.ndarray, matrix: np.ndarray, shape: tuple[int, int],
+                  sigma_px: float) -> np.ndarray:
+    """I_B of eq. 15 from the other frame: :func:`gaussian_background` of :func:`warp_to`
+    within :func:`warp_window`, the blur written over the warp (an 8-bit frame: one
+    full-size image made, not two)."""
+    warped = warp_to(other, matrix, shape)
+    if sigma_px <= 0 or warped.dtype != np.uint8:
+        return gaussian_background(warped, sigma_px)
+    _blur_within(warped, float(sigma_px), warp_window(matrix, other.shape, shape), warped)
+    return warped
+
+
+def _blur_within(image: np.ndarray, sigma_px: float, within: tuple[int, int, int, int],
+                 out: np.ndarray) -> None:
+    """The blur of ``image`` over ``within`` and the kernel's reach about it, into ``out``
+    (which may be ``image``; elsewhere it must hold the no-data value)."""
+    k = kernel_radius(sigma_px, image.dtype)
+    h, w = image.shape
     y0, y1, x0, x1 = within
     out_y, out_x = (max(y0 - k, 0), min(y1 + k, h)), (max(x0 - k, 0), min(x1 + k, w))
     in_y, in_x = (max(y0 - 2 * k, 0), min(y1 + 2 * k, h)), (max(x0 - 2 * k, 0), min(x1 + 2 * k, w))
-    out = np.full_like(warped, no_data_value(warped))
-    if out_y[1] > out_y[0] and out_x[1] > out_x[0]:
-        # the window's edges inside the frame lie a kernel beyond the pixels kept: the
-        # border rule touches only the frame's own edges, as when blurring all of it
-        part = cv2.GaussianBlur(np.ascontiguousarray(warped[in_y[0]:in_y[1], in_x[0]:in_x[1]]),
-                                (0, 0), float(sigma_px), borderType=cv2.BORDER_REFLECT)
-        out[out_y[0]:out_y[1], out_x[0]:out_x[1]] = part[out_y[0] - in_y[0]:out_y[1] - in_y[0],
-                                                         out_x[0] - in_x[0]:out_x[1] - in_x[0]]
-    return out
+    if out_y[1] <= out_y[0] or out_x[1] <= out_x[0]:
+        return
+    # the window's edges inside the frame lie a kernel beyond the pixels kept: the border
+    # rule touches only the frame's own edges, as when blurring all of it
+    part = cv2.GaussianBlur(image[in_y[0]:in_y[1], in_x[0]:in_x[1]], (0, 0), sigma_px,
+                            borderType=cv2.BORDER_REFLECT)
+    out[out_y[0]:out_y[1], out_x[0]:out_x[1]] = part[out_y[0] - in_y[0]:out_y[1] - in_y[0],
+                                                     out_x[0] - in_x[0]:out_x[1] - in_x[0]]

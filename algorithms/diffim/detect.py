@@ -197,7 +197,8 @@ def _dilated_at(mask_of, image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
 
 
 def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
-                     params: DifferenceConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     params: DifferenceConfig, within: tuple[int, int, int, int] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pixels of I_R (eq. 21): (xs, ys, I_Delta there), in row-major order.
 
     Same set as :func:`difference_rule`, faster: the difference ``I_Delta > T`` is computed
@@ -206,38 +207,41 @@ def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
     comparison ``I_F - I_B > floor(T + sky_F - sky_B) - 1`` (a superset of the pixels that
     pass in floating point), whatever the sky offsets; ``M_F (+) D`` is true wherever the
     pixel itself passes ``M_F`` and is evaluated over the disc only otherwise.
+
+    ``within`` (rows ``y0:y1``, columns ``x0:x1``): only there is the image-wide step taken,
+    the pixels outside are not looked for (a detection region's
+    :meth:`~AffineRegion.window`, outside which every candidate would be dropped).
     """
     tmask, tdiff = levels.mask_threshold, levels.diff_threshold
     f_off, b_off = np.float32(levels.fg_offset), np.float32(levels.bg_offset)
+    y0, y1, x0, x1 = within if within is not None else (0, fg.shape[0], 0, fg.shape[1])
     if fg.dtype == np.uint8 and bg.dtype == np.uint8:
         c = float(np.floor(tdiff + float(f_off) - float(b_off))) - 1.0
+        fw, bw = fg[y0:y1, x0:x1], bg[y0:y1, x0:x1]
         if c >= 0:
-            delta = cv2.subtract(fg, bg)  # saturates at 0: differences <= c never pass
+            delta = cv2.subtract(fw, bw)  # saturates at 0: differences <= c never pass
             above = cv2.compare(delta, min(c, 255.0), cv2.CMP_GT)
         else:
-            above = cv2.compare(cv2.subtract(fg, bg, dtype=cv2.CV_16S), c, cv2.CMP_GT)
-        pts = cv2.findNonZero(above)
+            above = cv2.compare(cv2.subtract(fw, bw, dtype=cv2.CV_16S), c, cv2.CMP_GT)
+        pts = cv2.findNonZero(above) if above.size else None
         if pts is None:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         pts = pts.reshape(-1, 2)
-        xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+        xs, ys = pts[:, 0].astype(np.int64) + x0, pts[:, 1].astype(np.int64) + y0
         fv = fg[ys, xs].astype(np.float32) - f_off
         bv = bg[ys, xs].astype(np.float32) - b_off
         dv = fv - bv  # eq. 20, in the same arithmetic as difference_rule
         keep = (dv > tdiff) & (dv > np.float32(params.eta) * np.maximum(fv, bv))  # eq. 16, 21
-
-        def over_f(v):
-            return v.astype(np.float32) - f_off > tmask
-
-        def over_b(v):
-            return v.astype(np.float32) - b_off > tmask
+        # M_F, M_B of eq. 17 for every 8-bit value, in the arithmetic of difference_rule
+        over_f = (np.arange(256, dtype=np.uint8).astype(np.float32) - f_off > tmask).take
+        over_b = (np.arange(256, dtype=np.uint8).astype(np.float32) - b_off > tmask).take
         fimg, bimg = fg, bg
     else:
         fimg = fg.astype(np.float32) - f_off
         bimg = bg.astype(np.float32) - b_off
         delta = fimg - bimg  # eq. 20
-        ys, xs = np.nonzero(delta > tdiff)
-        xs, ys = xs.astype(np.int64), ys.astype(np.int64)
+        ys, xs = np.nonzero(delta[y0:y1, x0:x1] > tdiff)
+        xs, ys = xs.astype(np.int64) + x0, ys.astype(np.int64) + y0
         fv, bv, dv = fimg[ys, xs], bimg[ys, xs], delta[ys, xs]
         keep = dv > params.eta * np.maximum(fv, bv)  # eq. 16, 21
 
@@ -287,6 +291,18 @@ class AffineRegion:
     def contains(self, xs, ys) -> np.ndarray:
         return self._dist_other(xs, ys) >= 0
 
+    def window(self) -> tuple[int, int, int, int]:
+        """Rows ``y0:y1`` and columns ``x0:x1`` holding every pixel it contains (the other
+        image's inner outline mapped back, a pixel of margin more)."""
+        ho, wo = self.other_shape
+        lo, hi = self.margin - 1.0, np.array([wo, ho], float) - self.margin
+        corners = np.array([[lo, lo], [hi[0], lo], [hi[0], hi[1]], [lo, hi[1]]])
+        back = (corners - self.t) @ np.linalg.inv(self.A).T
+        h, w = self.fg_shape
+        x0, y0 = np.clip(np.floor(back.min(axis=0)) - 1, 0, [w, h]).astype(int)
+        x1, y1 = np.clip(np.ceil(back.max(axis=0)) + 2, 0, [w, h]).astype(int)
+        return int(y0), int(max(y1, y0)), int(x0), int(max(x1, x0))
+
     def boundary_distance(self, xs, ys) -> np.ndarray:
         """Distance (foreground px) to the nearest edge of the region or of the image."""
         h, w = self.fg_shape
@@ -322,6 +338,10 @@ class MaskRegion:
 
     def contains(self, xs, ys) -> np.ndarray:
         return self.valid[np.asarray(ys, np.int64), np.asarray(xs, np.int64)]
+
+    def window(self) -> None:
+        """The whole frame (see :meth:`AffineRegion.window`)."""
+        return None
 
     def boundary_distance(self, xs, ys) -> np.ndarray:
         """0 within ``spread_px + 2`` px of the region's or the image's edge, else 2."""

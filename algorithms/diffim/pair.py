@@ -42,6 +42,14 @@ class PairInputs:
     saturation: dict = field(default_factory=dict)  # side -> the view's level (None: type's)
 
 
+def _no_candidates() -> pd.DataFrame:
+    """An empty ``candidates`` table (a copy of one made once: 0.4 ms saved a pair)."""
+    return _NO_CANDIDATES.copy()
+
+
+_NO_CANDIDATES = pd.DataFrame(columns=CANDIDATE_COLUMNS)
+
+
 def _pair_row(pair: dict, mode: str, transform: str) -> dict:
     return {"pair_id": pair["pair_id"], "left_frame": pair.get("left_frame"),
             "right_frame": pair.get("right_frame"), "status": "ok", "reason": None,
@@ -77,7 +85,7 @@ def _candidates(results: dict, pair_id: str, frames: dict) -> pd.DataFrame:
     """The sides' objects as rows of ``candidates`` (pair, side and frame ids in front)."""
     objects = [res.objects for res in results.values()]
     if not any(len(o) for o in objects):
-        return pd.DataFrame(columns=CANDIDATE_COLUMNS)
+        return _no_candidates()
     out = pd.concat(objects, ignore_index=True)
     sides = [side for side, res in results.items() for _ in range(len(res.objects))]
     out.insert(0, "frame_id", [frames[side] for side in sides])
@@ -111,7 +119,7 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
 
     def fail(status, reason):
         row.update(status=status, reason=reason)
-        return row, pd.DataFrame(columns=CANDIDATE_COLUMNS), results
+        return row, _no_candidates(), results
 
     both = frames["left"] is not None and frames["right"] is not None
     # the left -> right star transform, when there is a pair to register
@@ -219,7 +227,7 @@ def _pair_tables(row: dict, results: dict, pair_id: str, frames: dict, cfg: Diff
             + f" (limit {cfg.max_candidates}): the star match is presumably wrong; star "
               "matching must re-initialise these frames (cold search), then re-run (the "
               "rematch stage does, once)"))
-        return row, pd.DataFrame(columns=CANDIDATE_COLUMNS), results
+        return row, _no_candidates(), results
     cands = _candidates(results, pair_id, frames)
     return row, cands, results
 
