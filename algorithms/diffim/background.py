@@ -10,11 +10,13 @@ smoothing can leave the rest, all no-data, alone.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
-__all__ = ["kernel_radius", "warp_to", "no_data_value", "warp_window", "gaussian_background",
-           "smoothed_warp"]
+__all__ = ["kernel_radius", "warp_to", "no_data_value", "warp_window", "outline_window",
+           "gaussian_background", "smoothed_warp"]
 
 
 def kernel_radius(sigma_px: float, dtype=np.uint8) -> int:
@@ -52,12 +54,26 @@ def warp_window(matrix: np.ndarray, other_shape: tuple[int, int],
     of margin beyond the bilinear reach (the fields of two stations overlap partly)."""
     m = np.asarray(matrix, np.float64)
     ho, wo = other_shape
-    corners = np.array([[-2.0, -2.0], [wo + 1.0, -2.0], [wo + 1.0, ho + 1.0], [-2.0, ho + 1.0]])
-    back = (corners - m[:, 2]) @ np.linalg.inv(m[:, :2]).T  # other's pixels -> foreground's
+    return outline_window(m[:, :2], m[:, 2], (-2.0, wo + 1.0), (-2.0, ho + 1.0), shape)
+
+
+def outline_window(a: np.ndarray, t: np.ndarray, xr: tuple[float, float],
+                   yr: tuple[float, float], shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    """Rows and columns (y0, y1, x0, x1) of ``shape`` holding every pixel p with ``a p + t``
+    in the rectangle ``xr`` x ``yr`` (another image's pixels), a pixel of margin more (in
+    plain floats: numpy's 2 x 2 inverse would cost more than the rest)."""
+    (a11, a12), (a21, a22) = a.tolist()
+    det = a11 * a22 - a12 * a21
+    tx, ty = float(t[0]), float(t[1])
+    px, py = [], []
+    for qx in xr:
+        for qy in yr:
+            ux, uy = qx - tx, qy - ty
+            px.append((a22 * ux - a12 * uy) / det)
+            py.append((a11 * uy - a21 * ux) / det)
     h, w = shape
-    lo, hi = np.floor(back.min(axis=0)) - 1, np.ceil(back.max(axis=0)) + 2
-    x0, y0 = (int(np.clip(v, 0, n)) for v, n in zip(lo, (w, h), strict=True))
-    x1, y1 = (int(np.clip(v, 0, n)) for v, n in zip(hi, (w, h), strict=True))
+    x0, x1 = min(max(math.floor(min(px)) - 1, 0), w), min(max(math.ceil(max(px)) + 2, 0), w)
+    y0, y1 = min(max(math.floor(min(py)) - 1, 0), h), min(max(math.ceil(max(py)) + 2, 0), h)
     return y0, max(y1, y0), x0, max(x1, x0)
 
 

@@ -46,7 +46,14 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from .background import gaussian_background, kernel_radius, no_data_value, warp_to, warp_window
+from .background import (
+    gaussian_background,
+    kernel_radius,
+    no_data_value,
+    outline_window,
+    warp_to,
+    warp_window,
+)
 from .config import DifferenceConfig
 
 __all__ = ["Levels", "disc", "warp_to", "warp_window", "no_data_value", "gaussian_background",
@@ -189,11 +196,23 @@ def _dilated_at(mask_of, image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
     the disc, so this equals ``cv2.dilate`` (whose border never dilates) at those pixels.
     """
     h, w = image.shape
-    dy, dx = _disc_offsets(int(radius))
-    # every (pixel, offset) at once: one gather instead of one pass per offset
-    yy = np.clip(ys[:, None] + dy[None, :], 0, h - 1)
-    xx = np.clip(xs[:, None] + dx[None, :], 0, w - 1)
-    return mask_of(image[yy, xx]).any(axis=1)
+    r = int(radius)
+    dy, dx = _disc_offsets(r)
+    out = np.zeros(len(xs), bool)
+    # every (pixel, offset) at once; a pixel a disc away from the border by flat index
+    inner = (xs >= r) & (xs < w - r) & (ys >= r) & (ys < h - r)
+    if image.flags.c_contiguous and inner.any():
+        base = ys[inner] * w + xs[inner]
+        out[inner] = mask_of(image.ravel().take(base[:, None] + (dy * w + dx)[None, :])
+                             ).any(axis=1)
+    else:
+        inner[:] = False
+    edge = ~inner
+    if edge.any():
+        yy = np.clip(ys[edge][:, None] + dy[None, :], 0, h - 1)
+        xx = np.clip(xs[edge][:, None] + dx[None, :], 0, w - 1)
+        out[edge] = mask_of(image[yy, xx]).any(axis=1)
+    return out
 
 
 def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
@@ -295,13 +314,8 @@ class AffineRegion:
         """Rows ``y0:y1`` and columns ``x0:x1`` holding every pixel it contains (the other
         image's inner outline mapped back, a pixel of margin more)."""
         ho, wo = self.other_shape
-        lo, hi = self.margin - 1.0, np.array([wo, ho], float) - self.margin
-        corners = np.array([[lo, lo], [hi[0], lo], [hi[0], hi[1]], [lo, hi[1]]])
-        back = (corners - self.t) @ np.linalg.inv(self.A).T
-        h, w = self.fg_shape
-        x0, y0 = np.clip(np.floor(back.min(axis=0)) - 1, 0, [w, h]).astype(int)
-        x1, y1 = np.clip(np.ceil(back.max(axis=0)) + 2, 0, [w, h]).astype(int)
-        return int(y0), int(max(y1, y0)), int(x0), int(max(x1, x0))
+        return outline_window(self.A, self.t, (self.margin - 1.0, wo - self.margin),
+                            (self.margin - 1.0, ho - self.margin), self.fg_shape)
 
     def boundary_distance(self, xs, ys) -> np.ndarray:
         """Distance (foreground px) to the nearest edge of the region or of the image."""
