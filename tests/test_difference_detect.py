@@ -206,6 +206,24 @@ def test_sparse_labelling_matches_opencv(connectivity):
     assert len(pairs) == n - 1
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_sparse_labels_are_numbered_in_order_of_each_components_first_pixel(seed):
+    """OpenCV numbers components in raster order of their first pixel: so must the sparse
+    labelling, given its pixels in any order (the labels order the later steps' loops)."""
+    rng = np.random.default_rng(seed)
+    img = (rng.random((70, 90)) < 0.3).astype(np.uint8)
+    ys, xs = np.nonzero(img)
+    order = rng.permutation(len(xs))
+    ours = label_pixels(xs[order], ys[order])
+    _, cv = cv2.connectedComponents(img, connectivity=8)
+    first = {}  # label -> its lowest pixel index in the given order
+    for k, lab in enumerate(ours.tolist()):
+        first.setdefault(lab, k)
+    assert sorted(first, key=first.get) == list(range(len(first)))
+    pairs = set(zip(ours.tolist(), cv[ys[order], xs[order]].tolist(), strict=True))
+    assert len(pairs) == len(first)
+
+
 def test_fragments_closer_than_the_merge_distance_are_one_object():
     a = np.array([[x, 10] for x in range(0, 20)])
     b = np.array([[x, 10] for x in range(28, 50)])  # gap of 8 px

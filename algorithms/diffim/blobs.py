@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 __all__ = ["label_pixels", "group_fragments", "measure_objects", "BLOB_COLUMNS"]
@@ -25,11 +23,31 @@ BLOB_COLUMNS = ["blob_id", "n_px", "n_fragments", "x_px", "y_px", "xw_px", "yw_p
 
 
 def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """Connected components of the graph on ``n`` nodes with edges (i, j)."""
+    """Connected components of the graph on ``n`` nodes with edges (i, j), labelled 0..K-1 in
+    order of their lowest node (as scipy's ``connected_components`` labels them).
+
+    Union-find in numpy: each round hooks the higher root of every edge that joins two trees
+    onto the lower, then halves paths until every node points at its root. A root is thus
+    always its component's lowest node. (scipy's sparse-graph checks cost ~0.2 ms a call,
+    more than the few thousand edges of a side's pixels.)
+    """
     if n == 0:
         return np.zeros(0, np.int64)
-    graph = coo_matrix((np.ones(len(i), np.int8), (i, j)), shape=(n, n))
-    return connected_components(graph, directed=False)[1].astype(np.int64)
+    parent = np.arange(n, dtype=np.int64)
+    i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+    while len(i):
+        pi, pj = parent[i], parent[j]
+        cross = pi != pj
+        if not cross.any():
+            break
+        i, j, pi, pj = i[cross], j[cross], pi[cross], pj[cross]
+        np.minimum.at(parent, np.maximum(pi, pj), np.minimum(pi, pj))
+        while True:
+            up = parent[parent]
+            if np.array_equal(up, parent):
+                break
+            parent = up
+    return np.unique(parent, return_inverse=True)[1].astype(np.int64)
 
 
 def label_pixels(xs: np.ndarray, ys: np.ndarray, connectivity: int = 8) -> np.ndarray:
