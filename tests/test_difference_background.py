@@ -45,3 +45,16 @@ def test_blurring_the_window_gives_the_whole_frames_blur_bit_for_bit(seed, sigma
 
 def test_the_window_of_a_frame_that_covers_all_is_the_whole_frame():
     assert warp_window(np.array([[1.0, 0, 0], [0, 1.0, 0]]), (40, 50), (40, 50)) == (0, 40, 0, 50)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_a_groups_densest_pixel_is_the_one_a_kd_tree_finds(seed):
+    """Integer pixels are counted by their sorted keys, other coordinates by a k-d tree: the
+    same core pixels (ties: the first in order), duplicates included."""
+    from algorithms.diffim.saturation_geometry import densest_pixels
+
+    rng = np.random.default_rng(seed)
+    xs, ys = rng.integers(0, 40, 300), rng.integers(0, 30, 300)
+    group = rng.integers(0, 7, 300)
+    assert np.array_equal(densest_pixels(xs, ys, group, 7),
+                          densest_pixels(xs.astype(float), ys.astype(float), group, 7))

@@ -31,14 +31,33 @@ def component_moments(xs, ys, g, G):
 def densest_pixels(xs: np.ndarray, ys: np.ndarray, group: np.ndarray, K: int) -> np.ndarray:
     """Per group: the index of its pixel with the most saturated pixels within 2 px (the
     core of a star; the first such pixel in row-major order on ties)."""
-    pts = np.column_stack([xs, ys]).astype(float)
-    dens = cKDTree(pts).query_ball_point(pts, 2.0, return_length=True).astype(np.int64)
+    dens = _neighbours_within_2px(np.asarray(xs), np.asarray(ys))
     order = np.lexsort((np.arange(len(xs)), -dens, group))  # by group, densest first
     first = np.ones(len(order), bool)
     first[1:] = group[order][1:] != group[order][:-1]
     out = np.zeros(K, np.int64)
     out[group[order][first]] = order[first]
     return out
+
+
+def _neighbours_within_2px(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Per pixel: how many of the pixels (itself included) lie within 2 px of it. Integer
+    pixels: the 13 offsets of a radius-2 disc looked up in the sorted pixel keys (a tenth of
+    the k-d tree's time); other coordinates: the tree."""
+    if not (np.issubdtype(xs.dtype, np.integer) and np.issubdtype(ys.dtype, np.integer)) \
+            or len(xs) == 0:
+        pts = np.column_stack([xs, ys]).astype(float)
+        return cKDTree(pts).query_ball_point(pts, 2.0, return_length=True).astype(np.int64)
+    xs, ys = xs.astype(np.int64), ys.astype(np.int64)
+    x0, y0 = int(xs.min()), int(ys.min())
+    width = int(xs.max()) - x0 + 5
+    key = np.sort((ys - y0 + 2) * width + (xs - x0 + 2))
+    mine = (ys - y0 + 2) * width + (xs - x0 + 2)
+    dens = np.zeros(len(xs), np.int64)
+    dy, dx = np.nonzero(disc(2))
+    for off in ((dy - 2) * width + (dx - 2)).tolist():
+        dens += np.searchsorted(key, mine + off, "right") - np.searchsorted(key, mine + off)
+    return dens
 
 
 def background_max(bg: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: int) -> np.ndarray:
