@@ -94,12 +94,18 @@ def sky_and_noise(image: np.ndarray, step: int = 7,
     :func:`no_data_value`: most of the frame where the fields overlap little) and non-finite
     ones are left out.
     """
-    sample = np.asarray(image[::step, ::step]).ravel()
-    if sample.dtype in (np.uint8, np.uint16):
+    sample = np.ascontiguousarray(image[::step, ::step])
+    if sample.dtype == np.uint8 and sample.size:
+        # the histogram, by OpenCV (numpy's bincount first widens the sample to int64)
+        counts = cv2.calcHist([sample], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+        values = np.arange(256, dtype=np.float64)
+    elif sample.dtype in (np.uint8, np.uint16):
+        sample = sample.ravel()
         # the histogram: a tenth of the cost of sorting (four calls a pair)
         counts = np.bincount(sample).astype(np.float64)
         values = np.arange(counts.size, dtype=np.float64)
     else:
+        sample = sample.ravel()
         sample = sample[np.isfinite(sample)].astype(np.float64)
         values, n = np.unique(sample, return_counts=True)
         counts = n.astype(np.float64)
