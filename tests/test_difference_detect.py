@@ -206,6 +206,24 @@ def test_sparse_labelling_matches_opencv(connectivity):
     assert len(pairs) == n - 1
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_sparse_labels_are_numbered_in_order_of_each_components_first_pixel(seed):
+    """OpenCV numbers components in raster order of their first pixel: so must the sparse
+    labelling, given its pixels in any order (the labels order the later steps' loops)."""
+    rng = np.random.default_rng(seed)
+    img = (rng.random((70, 90)) < 0.3).astype(np.uint8)
+    ys, xs = np.nonzero(img)
+    order = rng.permutation(len(xs))
+    ours = label_pixels(xs[order], ys[order])
+    _, cv = cv2.connectedComponents(img, connectivity=8)
+    first = {}  # label -> its lowest pixel index in the given order
+    for k, lab in enumerate(ours.tolist()):
+        first.setdefault(lab, k)
+    assert sorted(first, key=first.get) == list(range(len(first)))
+    pairs = set(zip(ours.tolist(), cv[ys[order], xs[order]].tolist(), strict=True))
+    assert len(pairs) == len(first)
+
+
 def test_fragments_closer_than_the_merge_distance_are_one_object():
     a = np.array([[x, 10] for x in range(0, 20)])
     b = np.array([[x, 10] for x in range(28, 50)])  # gap of 8 px
@@ -274,6 +292,17 @@ def test_overlap_region_matches_a_brute_force_test():
     brute = (q[:, 0] >= 4) & (q[:, 0] <= 395) & (q[:, 1] >= 4) & (q[:, 1] <= 295)
     assert np.array_equal(reg.contains(xx.ravel(), yy.ravel()), brute)
     assert reg.fraction() == pytest.approx(brute.mean(), abs=0.01)
+
+
+@pytest.mark.parametrize("angle_deg, tx, ty", [(30, 200, -50), (-93, 380, 410), (0, 0, 0),
+                                               (179, 900, 0)])
+def test_the_overlap_regions_window_holds_every_pixel_it_contains(angle_deg, tx, ty):
+    m = SimilarityTransform(1.0008, np.radians(angle_deg), tx, ty).matrix
+    reg = AffineRegion(m, (300, 400), (300, 400), 4.0)
+    yy, xx = np.mgrid[0:300, 0:400]
+    inside = reg.contains(xx.ravel(), yy.ravel()).reshape(300, 400)
+    y0, y1, x0, x1 = reg.window()
+    assert inside[y0:y1, x0:x1].sum() == inside.sum()
 
 
 # -- one pair, both sides ---------------------------------------------------------------------

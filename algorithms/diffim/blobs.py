@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 __all__ = ["label_pixels", "group_fragments", "measure_objects", "BLOB_COLUMNS"]
@@ -25,11 +23,31 @@ BLOB_COLUMNS = ["blob_id", "n_px", "n_fragments", "x_px", "y_px", "xw_px", "yw_p
 
 
 def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """Connected components of the graph on ``n`` nodes with edges (i, j)."""
+    """Connected components of the graph on ``n`` nodes with edges (i, j), labelled 0..K-1 in
+    order of their lowest node (as scipy's ``connected_components`` labels them).
+
+    Union-find in numpy: each round hooks the higher root of every edge that joins two trees
+    onto the lower, then halves paths until every node points at its root. A root is thus
+    always its component's lowest node. (scipy's sparse-graph checks cost ~0.2 ms a call,
+    more than the few thousand edges of a side's pixels.)
+    """
     if n == 0:
         return np.zeros(0, np.int64)
-    graph = coo_matrix((np.ones(len(i), np.int8), (i, j)), shape=(n, n))
-    return connected_components(graph, directed=False)[1].astype(np.int64)
+    parent = np.arange(n, dtype=np.int64)
+    i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+    while len(i):
+        pi, pj = parent[i], parent[j]
+        cross = pi != pj
+        if not cross.any():
+            break
+        i, j, pi, pj = i[cross], j[cross], pi[cross], pj[cross]
+        np.minimum.at(parent, np.maximum(pi, pj), np.minimum(pi, pj))
+        while True:
+            up = parent[parent]
+            if np.array_equal(up, parent):
+                break
+            parent = up
+    return np.unique(parent, return_inverse=True)[1].astype(np.int64)
 
 
 def label_pixels(xs: np.ndarray, ys: np.ndarray, connectivity: int = 8) -> np.ndarray:
@@ -177,11 +195,14 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
     edge = np.bincount(g, weights=np.asarray(near_edge, float), minlength=G) > 0
     tent = (np.bincount(g, weights=np.asarray(tentative, float), minlength=G) > 0
             if tentative is not None else np.zeros(G, bool))
-    nfrag = np.array([len(np.unique(fragments[g == k])) for k in range(G)])
+    # fragments per object: the distinct (object, fragment label) pairs
+    frag = np.asarray(fragments, np.int64)
+    nfrag = np.bincount(np.unique(g * (int(frag.max()) + 1) + frag) // (int(frag.max()) + 1),
+                        minlength=G)
     angle = np.degrees(theta)
     angle = np.where(angle <= -90.0, angle + 180.0, angle)
     tmid = 0.5 * (tmin + tmax)
-    table = pd.DataFrame({
+    columns = {
         "n_px": n.astype(np.int64), "n_fragments": nfrag,
         "x_px": mx + tmid * ct, "y_px": my + tmid * st,
         "xw_px": xw, "yw_px": yw, "angle_deg": angle,
@@ -191,8 +212,10 @@ def measure_objects(xs: np.ndarray, ys: np.ndarray, delta: np.ndarray, obj: np.n
         "mean_dnu": _group_sum(g, d, G) / n, "peak_dnu": peak,
         "bbox_x0": bx0, "bbox_y0": by0, "bbox_x1": bx1, "bbox_y1": by1,
         "touches_edge": edge, "tentative": tent,
-    })
-    table = table.sort_values(["n_px", "y_px", "x_px"], ascending=[False, True, True],
-                              kind="stable").reset_index(drop=True)
-    table.insert(0, "blob_id", np.arange(len(table), dtype=np.int64))
-    return table[BLOB_COLUMNS]
+    }
+    # by decreasing size, then y, then x (a stable sort: ties keep their order); in numpy,
+    # the DataFrame made once (pandas' sort and column moves cost ~1.5 ms a side)
+    order = np.lexsort((columns["x_px"], columns["y_px"], -columns["n_px"]))
+    table = {"blob_id": np.arange(G, dtype=np.int64)}
+    table.update((k, v[order]) for k, v in columns.items())
+    return pd.DataFrame(table, columns=BLOB_COLUMNS)

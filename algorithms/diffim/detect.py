@@ -46,9 +46,17 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from .background import (
+    gaussian_background,
+    kernel_radius,
+    no_data_value,
+    outline_window,
+    warp_to,
+    warp_window,
+)
 from .config import DifferenceConfig
 
-__all__ = ["Levels", "disc", "warp_to", "no_data_value", "gaussian_background",
+__all__ = ["Levels", "disc", "warp_to", "warp_window", "no_data_value", "gaussian_background",
            "threshold_image", "star_mask", "difference_rule", "candidate_pixels",
            "levels_for", "sky_and_noise", "saturation_level",
            "AffineRegion", "MaskRegion", "kernel_radius"]
@@ -73,41 +81,6 @@ def disc(radius: int) -> np.ndarray:
     return ((xx * xx + yy * yy) <= r * r).astype(np.uint8)
 
 
-def kernel_radius(sigma_px: float, dtype=np.uint8) -> int:
-    """Half size of the Gaussian kernel OpenCV uses for ``sigma_px`` (``ksize=(0, 0)``)."""
-    k = int(round(sigma_px * (3 if np.dtype(dtype) == np.uint8 else 4) * 2 + 1)) | 1
-    return k // 2
-
-
-def warp_to(other: np.ndarray, matrix: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """``other`` resampled onto the foreground's pixel grid: ``out(p) = other(matrix @ p)``.
-
-    ``matrix`` (2x3) maps foreground pixels to ``other``'s pixels (for the left side, the
-    left->right star transform); bilinear, sub-pixel. Outside ``other`` it is
-    :func:`no_data_value` (the full scale, or +inf for floats): there the difference of eq. 20
-    is never positive and the background star mask is set, so those pixels, and the smoothing
-    kernel's margin about them, cannot become candidates (see also :class:`AffineRegion`).
-    """
-    h, w = shape
-    return cv2.warpAffine(other, np.asarray(matrix, np.float64), (int(w), int(h)),
-                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=no_data_value(other))
-
-
-def no_data_value(image: np.ndarray) -> float:
-    """The background value where there is no warped counterpart."""
-    if np.issubdtype(image.dtype, np.integer):
-        return float(np.iinfo(image.dtype).max)
-    return float("inf")
-
-
-def gaussian_background(warped: np.ndarray, sigma_px: float) -> np.ndarray:
-    """I_B = I_warped * G (eq. 15), same type as the input."""
-    if sigma_px <= 0:
-        return warped
-    return cv2.GaussianBlur(warped, (0, 0), float(sigma_px), borderType=cv2.BORDER_REFLECT)
-
-
 def sky_and_noise(image: np.ndarray, step: int = 7,
                   exclude: float | None = None) -> tuple[float, float]:
     """Robust sky level and noise of an image: the median and the clipped standard deviation
@@ -121,12 +94,18 @@ def sky_and_noise(image: np.ndarray, step: int = 7,
     :func:`no_data_value`: most of the frame where the fields overlap little) and non-finite
     ones are left out.
     """
-    sample = np.asarray(image[::step, ::step]).ravel()
-    if sample.dtype in (np.uint8, np.uint16):
+    sample = np.ascontiguousarray(image[::step, ::step])
+    if sample.dtype == np.uint8 and sample.size:
+        # the histogram, by OpenCV (numpy's bincount first widens the sample to int64)
+        counts = cv2.calcHist([sample], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+        values = np.arange(256, dtype=np.float64)
+    elif sample.dtype in (np.uint8, np.uint16):
+        sample = sample.ravel()
         # the histogram: a tenth of the cost of sorting (four calls a pair)
         counts = np.bincount(sample).astype(np.float64)
         values = np.arange(counts.size, dtype=np.float64)
     else:
+        sample = sample.ravel()
         sample = sample[np.isfinite(sample)].astype(np.float64)
         values, n = np.unique(sample, return_counts=True)
         counts = n.astype(np.float64)
@@ -223,17 +202,28 @@ def _dilated_at(mask_of, image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
     the disc, so this equals ``cv2.dilate`` (whose border never dilates) at those pixels.
     """
     h, w = image.shape
-    dy, dx = _disc_offsets(int(radius))
+    r = int(radius)
+    dy, dx = _disc_offsets(r)
     out = np.zeros(len(xs), bool)
-    for oy, ox in zip(dy, dx, strict=True):
-        yy = np.clip(ys + oy, 0, h - 1) if oy else ys
-        xx = np.clip(xs + ox, 0, w - 1) if ox else xs
-        out |= mask_of(image[yy, xx])
+    # every (pixel, offset) at once; a pixel a disc away from the border by flat index
+    inner = (xs >= r) & (xs < w - r) & (ys >= r) & (ys < h - r)
+    if image.flags.c_contiguous and inner.any():
+        base = ys[inner] * w + xs[inner]
+        out[inner] = mask_of(image.ravel().take(base[:, None] + (dy * w + dx)[None, :])
+                             ).any(axis=1)
+    else:
+        inner[:] = False
+    edge = ~inner
+    if edge.any():
+        yy = np.clip(ys[edge][:, None] + dy[None, :], 0, h - 1)
+        xx = np.clip(xs[edge][:, None] + dx[None, :], 0, w - 1)
+        out[edge] = mask_of(image[yy, xx]).any(axis=1)
     return out
 
 
 def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
-                     params: DifferenceConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     params: DifferenceConfig, within: tuple[int, int, int, int] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pixels of I_R (eq. 21): (xs, ys, I_Delta there), in row-major order.
 
     Same set as :func:`difference_rule`, faster: the difference ``I_Delta > T`` is computed
@@ -242,38 +232,41 @@ def candidate_pixels(fg: np.ndarray, bg: np.ndarray, levels: Levels,
     comparison ``I_F - I_B > floor(T + sky_F - sky_B) - 1`` (a superset of the pixels that
     pass in floating point), whatever the sky offsets; ``M_F (+) D`` is true wherever the
     pixel itself passes ``M_F`` and is evaluated over the disc only otherwise.
+
+    ``within`` (rows ``y0:y1``, columns ``x0:x1``): only there is the image-wide step taken,
+    the pixels outside are not looked for (a detection region's
+    :meth:`~AffineRegion.window`, outside which every candidate would be dropped).
     """
     tmask, tdiff = levels.mask_threshold, levels.diff_threshold
     f_off, b_off = np.float32(levels.fg_offset), np.float32(levels.bg_offset)
+    y0, y1, x0, x1 = within if within is not None else (0, fg.shape[0], 0, fg.shape[1])
     if fg.dtype == np.uint8 and bg.dtype == np.uint8:
         c = float(np.floor(tdiff + float(f_off) - float(b_off))) - 1.0
+        fw, bw = fg[y0:y1, x0:x1], bg[y0:y1, x0:x1]
         if c >= 0:
-            delta = cv2.subtract(fg, bg)  # saturates at 0: differences <= c never pass
+            delta = cv2.subtract(fw, bw)  # saturates at 0: differences <= c never pass
             above = cv2.compare(delta, min(c, 255.0), cv2.CMP_GT)
         else:
-            above = cv2.compare(cv2.subtract(fg, bg, dtype=cv2.CV_16S), c, cv2.CMP_GT)
-        pts = cv2.findNonZero(above)
+            above = cv2.compare(cv2.subtract(fw, bw, dtype=cv2.CV_16S), c, cv2.CMP_GT)
+        pts = cv2.findNonZero(above) if above.size else None
         if pts is None:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         pts = pts.reshape(-1, 2)
-        xs, ys = pts[:, 0].astype(np.int64), pts[:, 1].astype(np.int64)
+        xs, ys = pts[:, 0].astype(np.int64) + x0, pts[:, 1].astype(np.int64) + y0
         fv = fg[ys, xs].astype(np.float32) - f_off
         bv = bg[ys, xs].astype(np.float32) - b_off
         dv = fv - bv  # eq. 20, in the same arithmetic as difference_rule
         keep = (dv > tdiff) & (dv > np.float32(params.eta) * np.maximum(fv, bv))  # eq. 16, 21
-
-        def over_f(v):
-            return v.astype(np.float32) - f_off > tmask
-
-        def over_b(v):
-            return v.astype(np.float32) - b_off > tmask
+        # M_F, M_B of eq. 17 for every 8-bit value, in the arithmetic of difference_rule
+        over_f = (np.arange(256, dtype=np.uint8).astype(np.float32) - f_off > tmask).take
+        over_b = (np.arange(256, dtype=np.uint8).astype(np.float32) - b_off > tmask).take
         fimg, bimg = fg, bg
     else:
         fimg = fg.astype(np.float32) - f_off
         bimg = bg.astype(np.float32) - b_off
         delta = fimg - bimg  # eq. 20
-        ys, xs = np.nonzero(delta > tdiff)
-        xs, ys = xs.astype(np.int64), ys.astype(np.int64)
+        ys, xs = np.nonzero(delta[y0:y1, x0:x1] > tdiff)
+        xs, ys = xs.astype(np.int64) + x0, ys.astype(np.int64) + y0
         fv, bv, dv = fimg[ys, xs], bimg[ys, xs], delta[ys, xs]
         keep = dv > params.eta * np.maximum(fv, bv)  # eq. 16, 21
 
@@ -323,6 +316,13 @@ class AffineRegion:
     def contains(self, xs, ys) -> np.ndarray:
         return self._dist_other(xs, ys) >= 0
 
+    def window(self) -> tuple[int, int, int, int]:
+        """Rows ``y0:y1`` and columns ``x0:x1`` holding every pixel it contains (the other
+        image's inner outline mapped back, a pixel of margin more)."""
+        ho, wo = self.other_shape
+        return outline_window(self.A, self.t, (self.margin - 1.0, wo - self.margin),
+                            (self.margin - 1.0, ho - self.margin), self.fg_shape)
+
     def boundary_distance(self, xs, ys) -> np.ndarray:
         """Distance (foreground px) to the nearest edge of the region or of the image."""
         h, w = self.fg_shape
@@ -358,6 +358,10 @@ class MaskRegion:
 
     def contains(self, xs, ys) -> np.ndarray:
         return self.valid[np.asarray(ys, np.int64), np.asarray(xs, np.int64)]
+
+    def window(self) -> None:
+        """The whole frame (see :meth:`AffineRegion.window`)."""
+        return None
 
     def boundary_distance(self, xs, ys) -> np.ndarray:
         """0 within ``spread_px + 2`` px of the region's or the image's edge, else 2."""

@@ -42,6 +42,14 @@ class PairInputs:
     saturation: dict = field(default_factory=dict)  # side -> the view's level (None: type's)
 
 
+def _no_candidates() -> pd.DataFrame:
+    """An empty ``candidates`` table (a copy of one made once: 0.4 ms saved a pair)."""
+    return _NO_CANDIDATES.copy()
+
+
+_NO_CANDIDATES = pd.DataFrame(columns=CANDIDATE_COLUMNS)
+
+
 def _pair_row(pair: dict, mode: str, transform: str) -> dict:
     return {"pair_id": pair["pair_id"], "left_frame": pair.get("left_frame"),
             "right_frame": pair.get("right_frame"), "status": "ok", "reason": None,
@@ -73,12 +81,17 @@ def _register(stars: dict, src_frame: str, dst_frame: str, cfg: DifferenceConfig
     return reg, None, None
 
 
-def _candidates(objects: pd.DataFrame, pair_id: str, side: str, frame_id: str) -> pd.DataFrame:
-    out = objects.copy()
-    out.insert(0, "frame_id", frame_id)
-    out.insert(0, "side", side)
-    out.insert(0, "pair_id", pair_id)
-    return out[CANDIDATE_COLUMNS]
+def _candidates(results: dict, pair_id: str, frames: dict) -> pd.DataFrame:
+    """The sides' objects as rows of ``candidates`` (pair, side and frame ids in front)."""
+    objects = [res.objects for res in results.values()]
+    if not any(len(o) for o in objects):
+        return _no_candidates()
+    out = pd.concat(objects, ignore_index=True)
+    sides = [side for side, res in results.items() for _ in range(len(res.objects))]
+    out.insert(0, "frame_id", [frames[side] for side in sides])
+    out.insert(0, "side", sides)
+    out.insert(0, "pair_id", [pair_id] * len(sides))
+    return out if list(out.columns) == CANDIDATE_COLUMNS else out[CANDIDATE_COLUMNS]
 
 
 def _side_params(params: DifferenceConfig, inp: PairInputs, side: str) -> DifferenceConfig:
@@ -106,7 +119,7 @@ def difference_pair(inp: PairInputs, cfg: DifferenceConfig, *, keep_images: bool
 
     def fail(status, reason):
         row.update(status=status, reason=reason)
-        return row, pd.DataFrame(columns=CANDIDATE_COLUMNS), results
+        return row, _no_candidates(), results
 
     both = frames["left"] is not None and frames["right"] is not None
     # the left -> right star transform, when there is a pair to register
@@ -204,10 +217,8 @@ def _pair_tables(row: dict, results: dict, pair_id: str, frames: dict, cfg: Diff
                  ) -> tuple[dict, pd.DataFrame, dict]:
     """The pair's row, its candidates and details, once its sides are detected; a side with
     too many candidates marks the pair for the rematch stage instead."""
-    tables = []
     for side, res in results.items():
         row[f"n_{side}"] = len(res.objects)
-        tables.append(_candidates(res.objects, pair_id, side, frames[side]))
     crowded = {s: len(r.objects) for s, r in results.items()
                if len(r.objects) > cfg.max_candidates}
     if crowded:
@@ -216,9 +227,8 @@ def _pair_tables(row: dict, results: dict, pair_id: str, frames: dict, cfg: Diff
             + f" (limit {cfg.max_candidates}): the star match is presumably wrong; star "
               "matching must re-initialise these frames (cold search), then re-run (the "
               "rematch stage does, once)"))
-        return row, pd.DataFrame(columns=CANDIDATE_COLUMNS), results
-    cands = (pd.concat(tables, ignore_index=True) if any(len(t) for t in tables)
-             else pd.DataFrame(columns=CANDIDATE_COLUMNS))
+        return row, _no_candidates(), results
+    cands = _candidates(results, pair_id, frames)
     return row, cands, results
 
 
