@@ -63,15 +63,22 @@ REFERENCE = Path(__file__).resolve().parent.parent / "bench" / "figures.json"
 
 
 def _source_digest() -> str:
-    """What the simulated night depends on: the simulator's, the frame writer's and the
-    scenario data's source."""
+    """What the simulated night depends on: the simulator's source, the frame writer and the
+    header it writes (their own source, not the rest of schemas/frames.py: a faster reader
+    makes the same night), and the orbit code."""
+    import inspect
+
+    from schemas.frames import FrameHeader, write_raw_frame
+
     here = Path(__file__).resolve().parent.parent
     files = sorted((here / "pipelines" / "simulate").rglob("*.py")) + [
-        here / "schemas" / "frames.py", here / "geometry" / "orbits.py"]
+        here / "geometry" / "orbits.py"]
     h = hashlib.sha256()
     for f in files:
         h.update(f.relative_to(here).as_posix().encode())
         h.update(f.read_bytes())
+    for obj in (write_raw_frame, FrameHeader):
+        h.update(inspect.getsource(obj).encode())
     return h.hexdigest()[:16]
 
 
