@@ -104,6 +104,11 @@ def refine_paper(image: np.ndarray, xy: np.ndarray, half: int = 3,
     Returns refined (N, 2), the window maxima (N,), and whether the maximum lies on the
     window's border (the star is further away than the window reaches).
     """
+    return _paper_step(image, xy, half, frac)[:3]
+
+
+def _paper_step(image, xy, half, frac):
+    """:func:`refine_paper`, and the windows it read (N, 2h+1, 2h+1) and their centres."""
     xy = np.asarray(xy, float)
     cx, cy = np.rint(xy[:, 0]).astype(np.int64), np.rint(xy[:, 1]).astype(np.int64)
     p = _patches(image, cx, cy, half)
@@ -117,7 +122,7 @@ def refine_paper(image: np.ndarray, xy: np.ndarray, half: int = 3,
     # pixels near the maximum, so that a saturated plateau (or bleed trail) crossing the
     # window is judged by its middle, not by the first of its equal pixels
     edge = (np.abs(mx) > half - 0.5) | (np.abs(my) > half - 0.5)
-    return np.stack([cx + mx, cy + my], axis=-1), peak, edge
+    return np.stack([cx + mx, cy + my], axis=-1), peak, edge, p, cx, cy
 
 
 def windowed_centroid(image: np.ndarray, xy0: np.ndarray, background: np.ndarray,
@@ -128,9 +133,13 @@ def windowed_centroid(image: np.ndarray, xy0: np.ndarray, background: np.ndarray
     bg = np.asarray(background, float)
     off = np.arange(-half, half + 1, dtype=float)
     gain = 2.0  # exact in one step for a Gaussian star of width sigma_px
+    at, p = None, None
     for _ in range(iterations):
         cx, cy = np.rint(xy[:, 0]).astype(np.int64), np.rint(xy[:, 1]).astype(np.int64)
-        p = np.maximum(_patches(image, cx, cy, half) - bg[:, None, None], 0.0)
+        if at is None or not (np.array_equal(cx, at[0]) and np.array_equal(cy, at[1])):
+            # the light of the windows, gathered again only when a window moves
+            p = np.maximum(_patches(image, cx, cy, half) - bg[:, None, None], 0.0)
+            at = cx, cy
         dx = cx[:, None] + off[None, :] - xy[:, :1]  # (N, 2h+1) along x
         dy = cy[:, None] + off[None, :] - xy[:, 1:]
         # the Gaussian window is separable: sums over rows of (light x window along x)
@@ -152,18 +161,25 @@ MAX_CHI2 = 4.0
 _INV_SQRT2PI = 1.0 / np.sqrt(2.0 * np.pi)
 
 
-def _gauss_model(xs, ys, p, deriv: bool):
+def _gauss_model(xs, ys, p, deriv: bool, edges=None):
     """Pixel-integrated circular Gaussians on a flat sky, for N stars at once.
 
     ``p`` (N, 5) = (x, y, flux, sigma, sky); ``xs``, ``ys`` (N, P) absolute pixel columns and
     rows of each star's window. Returns the model (N, P, P) [row, column] and, with
-    ``deriv``, its Jacobian (N, P, P, 5).
+    ``deriv``, its Jacobian (N, P, P, 5). ``edges``: the pixels' edges ``(xs + 0.5, xs - 0.5,
+    ys + 0.5, ys - 0.5)`` when the caller has them (a fit asks for the same windows again and
+    again).
     """
     x, y, A, s, b = (p[:, k, None] for k in range(5))
-    up, um = (xs + 0.5 - x) / s, (xs - 0.5 - x) / s
-    vp, vm = (ys + 0.5 - y) / s, (ys - 0.5 - y) / s
+    xs_p, xs_m, ys_p, ys_m = (xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5) if edges is None \
+        else edges
+    up, um = (xs_p - x) / s, (xs_m - x) / s
+    vp, vm = (ys_p - y) / s, (ys_m - y) / s
     ex, ey = ndtr(up) - ndtr(um), ndtr(vp) - ndtr(vm)
-    prof = ey[:, :, None] * ex[:, None, :]
+    n, P = ex.shape
+    # the Jacobian's columns are written in place (no stacking copy); the profile is its third
+    J = np.empty((n, P, P, 5)) if deriv else None
+    prof = np.multiply(ey[:, :, None], ex[:, None, :], out=None if J is None else J[..., 2])
     M = b[:, :, None] + A[:, :, None] * prof
     if not deriv:
         return M, None
@@ -173,11 +189,11 @@ def _gauss_model(xs, ys, p, deriv: bool):
     dex_dx, dey_dy = -c * (pu - pm), -c * (qu - qm)
     dex_ds, dey_ds = -c * (up * pu - um * pm), -c * (vp * qu - vm * qm)
     Aa = A[:, :, None]
-    J = np.stack([Aa * ey[:, :, None] * dex_dx[:, None, :],
-                  Aa * dey_dy[:, :, None] * ex[:, None, :],
-                  prof,
-                  Aa * (dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :]),
-                  np.ones_like(M)], axis=-1)
+    np.multiply(Aa * ey[:, :, None], dex_dx[:, None, :], out=J[..., 0])
+    np.multiply(Aa * dey_dy[:, :, None], ex[:, None, :], out=J[..., 1])
+    np.multiply(Aa, dey_ds[:, :, None] * ex[:, None, :] + ey[:, :, None] * dex_ds[:, None, :],
+                out=J[..., 3])
+    J[..., 4] = 1.0
     return M, J
 
 
@@ -215,24 +231,33 @@ def psf_fit(image: np.ndarray, xy0: np.ndarray, background: np.ndarray, *, noise
     data = data.reshape(N, -1)
     mask = mask.reshape(N, -1)
     var0 = noise ** 2
+    edges = (xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5)
+    every = np.arange(N)
 
     def state(i, p):
         """Model, Jacobian (n, P, 5), weights and chi^2 of stars ``i`` at parameters ``p``."""
-        M, J = _gauss_model(xs[i], ys[i], p, True)
+        whole = len(i) == N  # i is every star, in order: no gathering
+        M, J = _gauss_model(xs if whole else xs[i], ys if whole else ys[i], p, True,
+                            edges if whole else tuple(e[i] for e in edges))
         M = M.reshape(len(i), -1)
-        w = mask[i] / (var0 + gain * np.maximum(M - p[:, 4, None], 0.0))
-        return M, J.reshape(len(i), -1, 5), w, ((data[i] - M) ** 2 * w).sum(axis=1)
+        m, d = (mask, data) if whole else (mask[i], data[i])
+        excess = np.maximum(M - p[:, 4, None], 0.0)
+        w = m / (var0 + (excess if gain == 1.0 else gain * excess))  # x 1.0 is exact
+        return M, J.reshape(len(i), -1, 5), w, ((d - M) ** 2 * w).sum(axis=1)
 
-    M, J, w, chi = state(np.arange(N), p)
+    M, J, w, chi = state(every, p)
     lam = np.full(N, 1e-3)
-    active = np.arange(N)  # stars whose fit has not converged yet
+    active = every  # stars whose fit has not converged yet
     for _ in range(iterations):
         if len(active) == 0:
             break
         a = active
-        JW = J[a] * w[a][:, :, None]
-        Hm = np.matmul(JW.transpose(0, 2, 1), J[a])
-        g = np.matmul(JW.transpose(0, 2, 1), (data[a] - M[a])[:, :, None])[..., 0]
+        whole = len(a) == N
+        Ja = J if whole else J[a]
+        JW = Ja * (w if whole else w[a])[:, :, None]
+        Hm = np.matmul(JW.transpose(0, 2, 1), Ja)
+        g = np.matmul(JW.transpose(0, 2, 1),
+                      ((data - M) if whole else (data[a] - M[a]))[:, :, None])[..., 0]
         Hd = Hm + lam[a, None, None] * (np.einsum("nii->ni", Hm)[:, :, None] * eye + 1e-9 * eye)
         dp = np.linalg.solve(Hd, g[..., None])[..., 0]
         pn = p[a] + dp
@@ -240,9 +265,12 @@ def psf_fit(image: np.ndarray, xy0: np.ndarray, background: np.ndarray, *, noise
         pn[:, 3] = np.clip(pn[:, 3], 0.4, 6.0)
         Mn, Jn, wn, chin = state(a, pn)
         better = chin <= chi[a]
-        b = a[better]
-        p[b], M[b], J[b], w[b], chi[b] = pn[better], Mn[better], Jn[better], wn[better], \
-            chin[better]
+        if whole and better.all():
+            p, M, J, w, chi = pn, Mn, Jn, wn, chin
+        else:
+            b = a[better]
+            p[b], M[b], J[b], w[b], chi[b] = pn[better], Mn[better], Jn[better], \
+                wn[better], chin[better]
         lam[a] = np.where(better, lam[a] * 0.3, lam[a] * 10.0)
         done = (better & (np.max(np.abs(dp[:, :2]), axis=1) < 1e-4)) | (lam[a] > 1e6)
         active = a[~done]
@@ -278,13 +306,11 @@ def refine_stars(image: np.ndarray, xy_pred: np.ndarray, *, half: int = 3, frac:
         return StarMeasure(np.zeros((0, 2)), np.zeros(0), np.zeros(0), flag)
     inside = ((xy_pred[:, 0] >= half) & (xy_pred[:, 0] <= W - 1 - half)
               & (xy_pred[:, 1] >= half) & (xy_pred[:, 1] <= H - 1 - half))
-    xy1, peak, edge = refine_paper(image, xy_pred, half, frac)
-    cx, cy = np.rint(xy_pred[:, 0]).astype(np.int64), np.rint(xy_pred[:, 1]).astype(np.int64)
+    xy1, peak, edge, win, cx, cy = _paper_step(image, xy_pred, half, frac)
     box = _patches(image, cx, cy, 8)
     border = np.concatenate([box[:, 0, :], box[:, -1, :], box[:, 1:-1, 0], box[:, 1:-1, -1]],
                             axis=1)
     bg = np.median(border, axis=1)
-    win = _patches(image, cx, cy, half)
     npix = (win > bg[:, None, None] + 3 * noise).sum(axis=(1, 2))
     flag[edge] = EDGE
     flag[(peak - bg) < min_snr * noise] = FAINT
