@@ -27,6 +27,7 @@ image pyramid:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import cv2
@@ -98,13 +99,19 @@ class Pyramid:
 
             noise = image_noise(np.asarray(image))[1]
         self.unit = max(CONTRAST_UNIT_SIGMA * float(noise), 1e-6)
-        self.image = np.asarray(image, np.float32)
-        self.height, self.width = self.image.shape
+        self._raw = np.asarray(image)
+        self.height, self.width = self._raw.shape
         self.factors = tuple(sorted(set(factors) | {1}))
         self.blur_px, self.blur_full_px = blur_px, blur_full_px
         self.levels: dict[int, np.ndarray] = {}
         self._means: dict[int, np.ndarray] = {}
         self._padded: dict[int, np.ndarray] = {}
+
+    @functools.cached_property
+    def image(self) -> np.ndarray:
+        """The full-size image as float32 (made on first use: the levels of a frame whose
+        finest factor is 2 are made from its integer pixels)."""
+        return np.asarray(self._raw, np.float32)
 
     def padded(self, k: int, P: int) -> np.ndarray:
         """Level k padded with at least P zeros on every side (kept: the searches of a frame
@@ -123,6 +130,9 @@ class Pyramid:
         if k not in self._means:
             h, w = (self.height // k) * k, (self.width // k) * k
             src = max((j for j in self.factors if j < k and k % j == 0), default=1)
+            if k == 2 and self._raw.dtype in (np.uint8, np.uint16):
+                self._means[k] = _integer_means_2x2(self._raw[:h, :w])
+                return self._means[k]
             img = self.block_means(src)
             self._means[k] = cv2.resize(img[:h // src, :w // src], (w // k, h // k),
                                         interpolation=cv2.INTER_AREA)
@@ -131,21 +141,36 @@ class Pyramid:
     def __getitem__(self, k: int) -> np.ndarray:
         """Level ``k``, computed on first use (a warm search never needs the coarsest)."""
         if k not in self.levels:
-            if k == 1:
-                s = self.blur_full_px
-                g = cv2.GaussianBlur(self.image, (0, 0), s) if s > 0 else self.image
-            else:
-                g = self.block_means(k)
-                g = cv2.GaussianBlur(g, (0, 0), self.blur_px) if self.blur_px > 0 else g
-            self.levels[k] = _log_contrast(g, self.unit)
+            s = self.blur_full_px if k == 1 else self.blur_px
+            g = self.image if k == 1 else self.block_means(k)
+            # the blurred level is a fresh array: the log contrast is made in it
+            self.levels[k] = (_log_contrast(cv2.GaussianBlur(g, (0, 0), s), self.unit, True)
+                              if s > 0 else _log_contrast(g, self.unit))
         return self.levels[k]
 
 
-def _log_contrast(g: np.ndarray, unit: float) -> np.ndarray:
+def _integer_means_2x2(img: np.ndarray) -> np.ndarray:
+    """Means of the 2 x 2 blocks of an 8- or 16-bit image (even height and width) as float32:
+    the block sums are exact integers and a quarter of one is exact, so these are the very
+    numbers the area resize of the float32 image gives, without making that image."""
+    if img.dtype == np.uint8 and img.flags.c_contiguous:
+        pairs = img.view("<u2")  # byte pairs of a row: the even column is the low byte
+        sums = (pairs & 0xFF) + (pairs >> 8)
+    else:
+        wide = img.astype(np.uint32)
+        sums = wide[:, 0::2] + wide[:, 1::2]
+    sums = sums[0::2] + sums[1::2]
+    out = sums.astype(np.float32)
+    out *= np.float32(0.25)
+    return out
+
+
+def _log_contrast(g: np.ndarray, unit: float, in_place: bool = False) -> np.ndarray:
     """``L = log(1 + max(g - b, 0) / unit)``, b the sky: the median of a grid of about
-    100 x 100 pixels (its error, ~1 % of the sky noise, is far under what moves the search)."""
+    100 x 100 pixels (its error, ~1 % of the sky noise, is far under what moves the search).
+    ``in_place``: made in ``g`` (a float32 array of the caller's own)."""
     b = float(np.median(g[:: max(1, g.shape[0] // 100), :: max(1, g.shape[1] // 100)]))
-    out = np.maximum(g, np.float32(b))
+    out = np.maximum(g, np.float32(b), out=g if in_place else None)
     out -= np.float32(b - unit)
     out *= np.float32(1.0 / unit)
     return cv2.log(out, dst=out)
