@@ -5,6 +5,7 @@ asterism, blind, sparse; see :mod:`.calibrate`), each a step on the frame's sear
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time as _time
 from dataclasses import dataclass
 
@@ -42,14 +43,20 @@ def _factor_chain(width: int, height: int) -> tuple[int, ...]:
 
 class _Header:
     """A frame header whose derived ``t_mid`` and ``location`` (astropy objects, costly to
-    make) are computed once per frame."""
+    make) are computed once per frame, the location only if asked for (a warm frame between
+    two rigorous sky computations never needs it)."""
 
     def __init__(self, header):
         self._header = getattr(header, "_header", header)
         self.t_mid = self._header.t_mid
-        self.location = self._header.location
+
+    @functools.cached_property
+    def location(self):
+        return self._header.location
 
     def __getattr__(self, name):
+        if name == "_header":  # not set yet (a copy or an unpickling in progress)
+            raise AttributeError(name)
         return getattr(self._header, name)
 
 
@@ -73,7 +80,6 @@ class _Frame:
     f0: float
     sparse: bool
     t_mid: Time
-    loc: object
     sky: SkyCache
     u: np.ndarray
     nominal: Camera | None
@@ -113,7 +119,6 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
                              f"{len(stars)} reference stars for the region (need "
                              f"{s.min_stars})")
     t_mid = header.t_mid
-    loc = header.location
     sky = cache or SkyCache()
     u, nominal = sky.get(header, stars, W, H)
     bg, noise = image_noise(image)
@@ -121,7 +126,7 @@ def calibrate_frame(image: np.ndarray, header, stars: ReferenceStars,
     pyr = Pyramid(image, chain, noise=noise)
     timings["prepare"] = _time.perf_counter() - t0
     fr = _Frame(image, header, stars, s, saturation, blind, W, H, xc, yc, centre, f0, sparse,
-                t_mid, loc, sky, u, nominal, bg, noise, chain, pyr, timings)
+                t_mid, sky, u, nominal, bg, noise, chain, pyr, timings)
     fr.half_diag = 0.5 * np.hypot(W, H)
     if prior is not None and not sparse:
         _warm(fr, prior)
@@ -275,7 +280,7 @@ def _matched(fr: _Frame, t0: float) -> FrameResult:
     frame."""
     hyp, v = fr.found
     tr = _time.perf_counter()
-    row = frame_row(fr.header, v, fr.mode, fr.npts, fr.centre, fr.W, fr.H, fr.t_mid, fr.loc,
+    row = frame_row(fr.header, v, fr.mode, fr.npts, fr.centre, fr.W, fr.H, fr.t_mid, None,
                     fr.sky)
     matches = match_table(fr.header, fr.stars, v)
     res = FrameResult(row, matches, FrameState(v.R, v.focal_px, fr.t_mid))

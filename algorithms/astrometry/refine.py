@@ -68,10 +68,14 @@ def image_noise(image: np.ndarray) -> tuple[float, float]:
     """
     sub = image[:: max(1, image.shape[0] // 300), :: max(1, image.shape[1] // 300)]
     if sub.dtype in (np.uint8, np.uint16) and sub.size:
-        med = _median_of_counts(np.bincount(sub.ravel()))
-        # |x - med| doubled is an integer (med is an integer or a half-integer)
-        dev2 = np.abs(2 * sub.astype(np.int32) - int(round(2 * med)))
-        mad = 0.5 * _median_of_counts(np.bincount(dev2.ravel())) * 1.4826
+        counts = np.bincount(sub.ravel())
+        med = _median_of_counts(counts)
+        # |x - med| doubled is an integer (med is an integer or a half-integer): its histogram
+        # is the values' histogram moved to those integers
+        dev2 = np.abs(2 * np.arange(len(counts)) - int(round(2 * med)))
+        dev_counts = np.zeros(int(dev2.max()) + 1, np.int64)
+        np.add.at(dev_counts, dev2, counts)
+        mad = 0.5 * _median_of_counts(dev_counts) * 1.4826
         return med, max(mad, 0.5)
     sub = np.asarray(sub, np.float64)
     med = float(np.median(sub))

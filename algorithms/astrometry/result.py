@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 from astropy.time import Time
 
-from geometry import Camera, RigidTransform, rotation_to_quaternion
+from geometry import Camera, RigidTransform, itrs_to_radec_deg, rotation_to_quaternion
 
 from .rotation import MIRROR
 from .sky import ReferenceStars, SkyCache
@@ -81,7 +81,8 @@ def pointing_crb_arcsec(sigma_px: np.ndarray, focal_px: float) -> float:
 
 def frame_row(header, v: Verified, mode, npts, centre, W, H, t_mid, loc, sky: SkyCache) -> dict:
     """The ``calibrations`` row of a verified match: R, the offset from the pointing guess, the
-    TAN WCS and the pointing's Cramer-Rao bound."""
+    TAN WCS and the pointing's Cramer-Rao bound. ``loc``: the station (None: the header's,
+    made only if the sky cache cannot take the WCS's directions to ICRS)."""
     row = empty_row(header, "ok", None, mode)
     R = v.R
     mirrored = bool(np.linalg.det(R) < 0)
@@ -95,13 +96,19 @@ def frame_row(header, v: Verified, mode, npts, centre, W, H, t_mid, loc, sky: Sk
     else:
         dx = dy = alpha = float("nan")  # no pointing guess to be off from
     cam = Camera(R, v.focal_px, W, H)
+
+    def icrs(d):
+        """The sky cache's ICRS places, else astropy's (what fit_tan_wcs does without one)."""
+        got = sky.icrs_deg(d, t_mid)
+        return got if got is not None else itrs_to_radec_deg(
+            d, t_mid, location=header.location if loc is None else loc)
+
     row.update({"dx_px": dx, "dy_px": dy, "alpha_deg": alpha,
                 "mirrored": mirrored, "score": v.score, "stars_predicted": v.n_pred,
                 "stars_matched": v.n_matched, "stars_used": v.n_used, "rms_px": v.rms,
                 **{c: float(R.ravel()[i]) for i, c in enumerate(_R_COLS)},
                 "qx": q[0], "qy": q[1], "qz": q[2], "qw": q[3], "focal_px": v.focal_px,
-                "xc_px": cam.xc, "yc_px": cam.yc, **fit_tan_wcs(cam, t_mid, loc,
-                                                  to_icrs=lambda d: sky.icrs_deg(d, t_mid)),
+                "xc_px": cam.xc, "yc_px": cam.yc, **fit_tan_wcs(cam, t_mid, loc, to_icrs=icrs),
                 "pointing_crb_arcsec": pointing_crb_arcsec(v.sigma[v.used], v.focal_px)
                 if v.sigma is not None else float("nan")})
     return row
