@@ -19,7 +19,7 @@ from .asterism import extract_sources, match_asterisms
 from .config import CalibrateConfig
 from .project import predict_pixels
 from .refine import image_noise
-from .result import FrameResult, FrameState, failed_result, frame_row, match_table
+from .result import FrameResult, FrameState, failed_result, frame_row, match_columns
 from .search import Pyramid, SearchSpace, coarse_factor, search
 from .sky import BlindSearch, ReferenceStars, SkyCache, nominal_pixels, pick_search_stars
 from .verify import Verified, blind_verify, sparse_verify, verify
@@ -282,7 +282,7 @@ def _matched(fr: _Frame, t0: float) -> FrameResult:
     tr = _time.perf_counter()
     row = frame_row(fr.header, v, fr.mode, fr.npts, fr.centre, fr.W, fr.H, fr.t_mid, None,
                     fr.sky)
-    matches = match_table(fr.header, fr.stars, v)
+    matches = match_columns(fr.header, fr.stars, v)
     res = FrameResult(row, matches, FrameState(v.R, v.focal_px, fr.t_mid))
     fr.timings["result"] = _time.perf_counter() - tr
     res.seconds = _time.perf_counter() - t0

@@ -17,7 +17,8 @@ from .verify import Verified
 from .wcs import WCS_COLUMNS, fit_tan_wcs
 
 __all__ = ["CALIBRATION_COLUMNS", "MATCH_COLUMNS", "FrameState", "FrameResult", "empty_row",
-           "failed_result", "pointing_crb_arcsec", "frame_row", "match_table", "result_tables"]
+           "failed_result", "pointing_crb_arcsec", "frame_row", "match_table", "match_columns",
+           "result_tables"]
 
 _R_COLS = [f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
 CALIBRATION_COLUMNS = [
@@ -41,11 +42,27 @@ class FrameState:
 
 @dataclass
 class FrameResult:
+    """A frame's ``calibrations`` row, its ``star_matches`` rows (a table, or its columns: a
+    table is made when :attr:`matches` is asked for, and :func:`result_tables` makes one for
+    a run's frames at once), and the state the next frame of its run starts from."""
+
     row: dict
-    matches: pd.DataFrame
+    match_rows: pd.DataFrame | dict
     state: FrameState | None = None
     seconds: float = 0.0
     timings: dict = field(default_factory=dict)
+
+    @property
+    def matches(self) -> pd.DataFrame:
+        """The frame's ``star_matches`` rows."""
+        if isinstance(self.match_rows, dict):
+            self.match_rows = pd.DataFrame(self.match_rows, columns=MATCH_COLUMNS)
+        return self.match_rows
+
+    @property
+    def n_matches(self) -> int:
+        rows = self.match_rows
+        return len(rows["star_id"]) if isinstance(rows, dict) else len(rows)
 
 
 def empty_row(header, status: str, reason: str | None, mode: str | None) -> dict:
@@ -114,24 +131,37 @@ def frame_row(header, v: Verified, mode, npts, centre, W, H, t_mid, loc, sky: Sk
     return row
 
 
-def match_table(header, stars: ReferenceStars, v: Verified) -> pd.DataFrame:
-    """The ``star_matches`` rows of a verified match: each reference star in view."""
-    return pd.DataFrame({
-        "frame_id": header.frame_id, "station": header.station,
+def match_columns(header, stars: ReferenceStars, v: Verified) -> dict[str, np.ndarray]:
+    """The ``star_matches`` columns of a verified match: each reference star in view."""
+    n = len(v.idx)
+    return {
+        "frame_id": np.full(n, header.frame_id, object),
+        "station": np.full(n, header.station, object),
         "star_id": stars.star_id[v.idx], "mag": stars.mag[v.idx],
         "x_pred_px": v.xy_pred[:, 0], "y_pred_px": v.xy_pred[:, 1],
         "x_px": v.xy_meas[:, 0], "y_px": v.xy_meas[:, 1],
         "x_fit_px": v.xy_fit[:, 0], "y_fit_px": v.xy_fit[:, 1], "resid_px": v.resid,
         "peak_dnu": v.peak, "background_dnu": v.bg, "flag": v.flag.astype(str),
-        "used": v.used}, columns=MATCH_COLUMNS)
+        "used": v.used}
+
+
+def match_table(header, stars: ReferenceStars, v: Verified) -> pd.DataFrame:
+    """The ``star_matches`` rows of a verified match: each reference star in view."""
+    return pd.DataFrame(match_columns(header, stars, v), columns=MATCH_COLUMNS)
 
 
 def result_tables(results: list[FrameResult]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The ``calibrations`` and ``star_matches`` rows of some frames' results."""
+    """The ``calibrations`` and ``star_matches`` rows of some frames' results (the frames'
+    match columns joined into one table: a table per frame costs ~0.7 ms)."""
     cal = pd.DataFrame([r.row for r in results], columns=CALIBRATION_COLUMNS)
-    parts = [r.matches for r in results if len(r.matches)]
-    matches = (pd.concat(parts, ignore_index=True) if parts
-               else pd.DataFrame(columns=MATCH_COLUMNS))
+    parts = [r.match_rows for r in results if r.n_matches]
+    if parts and all(isinstance(p, dict) for p in parts):
+        matches = pd.DataFrame({c: np.concatenate([p[c] for p in parts])
+                                for c in MATCH_COLUMNS}, columns=MATCH_COLUMNS)
+    elif parts:
+        matches = pd.concat([r.matches for r in results if r.n_matches], ignore_index=True)
+    else:
+        matches = pd.DataFrame(columns=MATCH_COLUMNS)
     for col in ("stars_predicted", "stars_matched", "stars_used"):
         cal[col] = cal[col].astype("int32")
     return cal, matches
