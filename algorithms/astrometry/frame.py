@@ -167,7 +167,7 @@ def _warm(fr: _Frame, prior: FrameState) -> None:
     windows that widen (``warm_ranges_px``)."""
     s, chain, centre = fr.s, fr.chain, fr.centre
     tw = _time.perf_counter()
-    dt = float((fr.t_mid - prior.t_mid).to_value("s"))
+    dt = prior.seconds_to(fr.t_mid)
     Rp = star_tracking_rotation(prior.R, dt)
     pts, front = predict_pixels(Camera(Rp, prior.focal_px, fr.W, fr.H), fr.u)
     pts[~front] = np.nan

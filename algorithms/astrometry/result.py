@@ -38,6 +38,14 @@ class FrameState:
     R: np.ndarray
     focal_px: float
     t_mid: Time
+    _since: tuple | None = field(default=None, init=False, repr=False, compare=False)
+
+    def seconds_to(self, t: Time) -> float:
+        """``t - t_mid`` in seconds; the last answer kept (the run's gap check and the warm
+        prediction ask it of the same frame: an astropy difference costs ~0.1 ms)."""
+        if self._since is None or self._since[0] is not t:
+            self._since = (t, float((t - self.t_mid).to_value("s")))
+        return self._since[1]
 
 
 @dataclass

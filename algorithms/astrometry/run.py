@@ -66,8 +66,7 @@ def calibrate_run(load_frames, stars: ReferenceStars | None, s: CalibrateConfig,
                 "no region: no REGION keyword, no region of night.toml's schedule at its "
                 "time and none near its pointing guess"))
         else:
-            if prior is not None and abs(float((header.t_mid - prior.t_mid).to_value("s"))) \
-                    > s.max_gap_s:
+            if prior is not None and abs(prior.seconds_to(header.t_mid)) > s.max_gap_s:
                 prior = None
             try:
                 res = calibrate_frame(image, header, stars, s, prior, frame_saturation, cache,

@@ -72,6 +72,7 @@ class SkyCache:
     def __init__(self, max_age_s: float = 60.0):
         self.max_age_s = max_age_s
         self.key = None
+        self._since = None
 
     def get(self, header, stars: ReferenceStars, width: int, height: int):
         t = header.t_mid
@@ -82,7 +83,7 @@ class SkyCache:
         key = (id(stars), pointing, header.focal_px, header.lat_deg,
                header.lon_deg, header.height_m, width, height)
         if self.key == key:
-            dt = float((t - self.t).to_value("s"))
+            dt = self._seconds_to(t)
             if abs(dt) <= self.max_age_s:
                 rot = earth_rotation(dt)  # ITRS(t) = rz(-w dt) ITRS(t0) for stars
                 u = self.u @ rot  # rows: (rz(-w dt) u0)^T = u0^T rz(w dt)
@@ -95,10 +96,17 @@ class SkyCache:
                                        float(header.focal_px), width, height)
                         if np.isfinite(header.ra_deg) and np.isfinite(header.dec_deg)
                         else None)  # no pointing guess: only a blind solve places the stars
-        self.key, self.t = key, t
+        self.key, self.t, self._since = key, t, None
         self.stars = stars
         self._to_icrs = None
         return self.u, self.nominal
+
+    def _seconds_to(self, t: Time) -> float:
+        """``t`` less the last rigorous computation's time, in seconds; the last answer kept
+        (a frame asks it for its directions and again for its WCS)."""
+        if self._since is None or self._since[0] is not t:
+            self._since = (t, float((t - self.t).to_value("s")))
+        return self._since[1]
 
     def icrs_deg(self, u_itrs: np.ndarray, t: Time) -> tuple[np.ndarray, np.ndarray] | None:
         """ICRS (ra, dec) deg of apparent ITRS directions ``u_itrs`` at ``t`` near the
@@ -112,7 +120,7 @@ class SkyCache:
         if self._to_icrs is None:
             icrs = radec_to_unit(np.radians(self.stars.ra_deg), np.radians(self.stars.dec_deg))
             self._to_icrs = np.linalg.lstsq(self.u, icrs, rcond=None)[0]  # icrs ~ u0 @ M
-        dt = float((t - self.t).to_value("s"))
+        dt = self._seconds_to(t)
         u0 = np.asarray(u_itrs, float) @ earth_rotation(dt).T  # rows: rz(w dt) u(t)
         v = u0 @ self._to_icrs
         ra, dec = unit_to_radec(v / np.linalg.norm(v, axis=-1, keepdims=True))
