@@ -36,6 +36,7 @@ __all__ = [
     "quaternion_to_rotation",
     "rotation_angle_between",
     "rotation_from_radec",
+    "boresight_and_north_radec",
     "rotation_look_at",
     "rotation_to_quaternion",
 ]
@@ -230,16 +231,22 @@ def rotation_from_radec(ra_deg, dec_deg, roll_deg, obstime, *, mirrored=False, l
     boresight) through east: roll 0 puts north at -y (up) and east at -x (left); roll 90
     puts east up and north at +x. ``mirrored=True`` gives det R = -1 (east at +x for roll 0).
     """
+    ras, decs = boresight_and_north_radec(ra_deg, dec_deg)
+    u = star_unit_vectors_itrs(ras, decs, obstime, location=location)
+    return rotation_look_at(u[0], u[1] - u[0], np.radians(roll_deg), mirrored=mirrored)
+
+
+def boresight_and_north_radec(ra_deg, dec_deg):
+    """ICRS (ra, dec) deg, as two arrays, of a boresight and of the point 1e-3 rad north of
+    it: their apparent directions give :func:`rotation_from_radec` the camera's axes (a
+    caller with more stars to transform at that epoch may do them in the same call)."""
     ra = np.radians(float(ra_deg))
     dec = np.radians(float(dec_deg))
     p0 = radec_to_unit(ra, dec)
     e_dec = np.array([-np.sin(dec) * np.cos(ra), -np.sin(dec) * np.sin(ra), np.cos(dec)])
     delta = 1e-3  # rad: a point just north of the boresight defines "north" there
     ra1, dec1 = unit_to_radec(np.cos(delta) * p0 + np.sin(delta) * e_dec)
-    u = star_unit_vectors_itrs(
-        np.degrees([ra, ra1]), np.degrees([dec, dec1]), obstime, location=location
-    )
-    return rotation_look_at(u[0], u[1] - u[0], np.radians(roll_deg), mirrored=mirrored)
+    return np.degrees([ra, ra1]), np.degrees([dec, dec1])
 
 
 def rotation_to_quaternion(R):

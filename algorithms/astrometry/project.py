@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from geometry import Camera, rotation_from_radec, star_unit_vectors_itrs
+from geometry import Camera, rotation_from_radec, rotation_look_at, star_unit_vectors_itrs
+from geometry.camera import boresight_and_north_radec
 
-__all__ = ["reference_directions", "nominal_camera", "predict_pixels", "tangent_plane_pixels"]
+__all__ = ["reference_directions", "nominal_camera", "directions_and_nominal_camera",
+           "predict_pixels", "tangent_plane_pixels"]
 
 
 def reference_directions(ra_deg, dec_deg, t_mid, location) -> np.ndarray:
@@ -34,6 +36,23 @@ def nominal_camera(ra_deg: float, dec_deg: float, t_mid, location, focal_px: flo
     """Camera looking at the header's pointing guess, roll 0, not mirrored."""
     R = rotation_from_radec(ra_deg, dec_deg, 0.0, t_mid, location=location)
     return Camera(R, focal_px, width, height)
+
+
+def directions_and_nominal_camera(ra_deg, dec_deg, pointing, t_mid, location,
+                                  focal_px: float, width: int, height: int):
+    """:func:`reference_directions` of the stars and :func:`nominal_camera` of ``pointing``
+    (ICRS ra, dec deg; None: no camera) in one astropy transform: its fixed cost (~3 ms) is
+    paid once, and each direction is computed element by element as it would be alone."""
+    if pointing is None:
+        return reference_directions(ra_deg, dec_deg, t_mid, location), None
+    ra, dec = np.asarray(ra_deg, float).ravel(), np.asarray(dec_deg, float).ravel()
+    ras, decs = boresight_and_north_radec(*pointing)
+    u = star_unit_vectors_itrs(np.concatenate([ra, ras]), np.concatenate([dec, decs]), t_mid,
+                               location=location).reshape(-1, 3)
+    # each part laid out as its own transform returns it (column-major rows of 3)
+    stars, axes = np.asfortranarray(u[:len(ra)]), np.asfortranarray(u[len(ra):])
+    R = rotation_look_at(axes[0], axes[1] - axes[0], np.radians(0.0), mirrored=False)
+    return stars, Camera(R, focal_px, width, height)
 
 
 def predict_pixels(camera: Camera, u_itrs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

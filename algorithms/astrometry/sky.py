@@ -14,7 +14,7 @@ from astropy.time import Time
 from geometry import Camera, radec_to_unit, unit_to_radec
 from geometry.camera import earth_rotation
 
-from .project import nominal_camera, predict_pixels, reference_directions
+from .project import directions_and_nominal_camera, predict_pixels
 
 __all__ = ["ReferenceStars", "BlindSearch", "SkyCache", "nominal_pixels", "pick_search_stars"]
 
@@ -90,12 +90,10 @@ class SkyCache:
                 nominal = (None if self.nominal is None else
                            Camera(self.nominal.R @ rot, self.nominal.focal_px, width, height))
                 return u, nominal
-        loc = header.location
-        self.u = reference_directions(stars.ra_deg, stars.dec_deg, t, loc)
-        self.nominal = (nominal_camera(header.ra_deg, header.dec_deg, t, loc,
-                                       float(header.focal_px), width, height)
-                        if np.isfinite(header.ra_deg) and np.isfinite(header.dec_deg)
-                        else None)  # no pointing guess: only a blind solve places the stars
+        # no pointing guess: no nominal camera (only a blind solve places the stars)
+        self.u, self.nominal = directions_and_nominal_camera(
+            stars.ra_deg, stars.dec_deg, pointing, t, header.location, float(header.focal_px),
+            width, height)
         self.key, self.t, self._since = key, t, None
         self.stars = stars
         self._to_icrs = None
