@@ -100,6 +100,22 @@ def _patches(image: np.ndarray, cx: np.ndarray, cy: np.ndarray, half: int):
     return np.asarray(image)[ys[:, :, None], xs[:, None, :]].astype(np.float64)
 
 
+def _box_border(image: np.ndarray, cx: np.ndarray, cy: np.ndarray, half: int) -> np.ndarray:
+    """(N, 8 half) float border pixels of the (2h+1)^2 boxes of :func:`_patches` (clamped
+    alike): the top row, the bottom row, then the left and the right column between them;
+    gathered without the box's inside."""
+    H, W = image.shape
+    off = np.arange(-half, half + 1)
+    ys = np.clip(cy[:, None] + off, 0, H - 1)
+    xs = np.clip(cx[:, None] + off, 0, W - 1)
+    n, side = len(ys), 2 * half - 1
+    rows = np.concatenate([np.broadcast_to(ys[:, :1], xs.shape), np.broadcast_to(ys[:, -1:],
+                           xs.shape), ys[:, 1:-1], ys[:, 1:-1]], axis=1)
+    cols = np.concatenate([xs, xs, np.broadcast_to(xs[:, :1], (n, side)),
+                           np.broadcast_to(xs[:, -1:], (n, side))], axis=1)
+    return np.asarray(image)[rows, cols].astype(np.float64)
+
+
 def refine_paper(image: np.ndarray, xy: np.ndarray, half: int = 3,
                  frac: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's refinement: the mean position of the pixels of the (2h+1)^2 window around
@@ -311,10 +327,7 @@ def refine_stars(image: np.ndarray, xy_pred: np.ndarray, *, half: int = 3, frac:
     inside = ((xy_pred[:, 0] >= half) & (xy_pred[:, 0] <= W - 1 - half)
               & (xy_pred[:, 1] >= half) & (xy_pred[:, 1] <= H - 1 - half))
     xy1, peak, edge, win, cx, cy = _paper_step(image, xy_pred, half, frac)
-    box = _patches(image, cx, cy, 8)
-    border = np.concatenate([box[:, 0, :], box[:, -1, :], box[:, 1:-1, 0], box[:, 1:-1, -1]],
-                            axis=1)
-    bg = np.median(border, axis=1)
+    bg = np.median(_box_border(image, cx, cy, 8), axis=1)
     npix = (win > bg[:, None, None] + 3 * noise).sum(axis=(1, 2))
     flag[edge] = EDGE
     flag[(peak - bg) < min_snr * noise] = FAINT

@@ -273,16 +273,21 @@ def _pick_peaks(vol, angles, max_peaks, min_sep_angle, min_sep_px):
     idx = np.argpartition(flat, -m)[-m:]
     idx = idx[np.argsort(flat[idx])[::-1]]
     A, J, I = vol.shape
-    picked = []
+    picked, apart = [], {}
     for f in idx:
         a, rem = divmod(int(f), J * I)
         j, i = divmod(rem, I)
         ok = True
         for _, a2, j2, i2 in picked:
-            da = abs(np.angle(np.exp(1j * (angles[a] - angles[a2]))))
-            if da < min_sep_angle and abs(j - j2) < min_sep_px and abs(i - i2) < min_sep_px:
-                ok = False
-                break
+            # the shifts first; the angles' difference (on the circle) only for near ones,
+            # once per pair of angles (the candidates near a peak share a few angles)
+            if abs(j - j2) < min_sep_px and abs(i - i2) < min_sep_px:
+                da = apart.get((a, a2))
+                if da is None:
+                    da = apart[a, a2] = abs(np.angle(np.exp(1j * (angles[a] - angles[a2]))))
+                if da < min_sep_angle:
+                    ok = False
+                    break
         if ok:
             picked.append((float(flat[f]), a, j, i))
             if len(picked) >= max_peaks:
