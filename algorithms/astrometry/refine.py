@@ -186,16 +186,18 @@ def _gauss_model(xs, ys, p, deriv: bool, edges=None):
 
     ``p`` (N, 5) = (x, y, flux, sigma, sky); ``xs``, ``ys`` (N, P) absolute pixel columns and
     rows of each star's window. Returns the model (N, P, P) [row, column] and, with
-    ``deriv``, its Jacobian (N, P, P, 5). ``edges``: the pixels' edges ``(xs + 0.5, xs - 0.5,
-    ys + 0.5, ys - 0.5)`` when the caller has them (a fit asks for the same windows again and
-    again).
+    ``deriv``, its Jacobian (N, P, P, 5). ``edges``: the pixels' edges, (4, N, P) =
+    ``(xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5)``, when the caller has them (a fit asks for
+    the same windows again and again).
     """
     x, y, A, s, b = (p[:, k, None] for k in range(5))
-    xs_p, xs_m, ys_p, ys_m = (xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5) if edges is None \
-        else edges
-    up, um = (xs_p - x) / s, (xs_m - x) / s
-    vp, vm = (ys_p - y) / s, (ys_m - y) / s
-    ex, ey = ndtr(up) - ndtr(um), ndtr(vp) - ndtr(vm)
+    if edges is None:
+        edges = np.stack([xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5])
+    # the four edge offsets in sigmas (up, um along x; vp, vm along y), each ufunc once
+    uv = (edges - p[:, [0, 0, 1, 1]].T[:, :, None]) / s
+    up, um, vp, vm = uv
+    cdf = ndtr(uv)
+    ex, ey = cdf[0] - cdf[1], cdf[2] - cdf[3]
     n, P = ex.shape
     # the Jacobian's columns are written in place (no stacking copy); the profile is its third
     J = np.empty((n, P, P, 5)) if deriv else None
@@ -203,8 +205,7 @@ def _gauss_model(xs, ys, p, deriv: bool, edges=None):
     M = b[:, :, None] + A[:, :, None] * prof
     if not deriv:
         return M, None
-    pu, pm = np.exp(-0.5 * up * up), np.exp(-0.5 * um * um)
-    qu, qm = np.exp(-0.5 * vp * vp), np.exp(-0.5 * vm * vm)
+    pu, pm, qu, qm = np.exp(-0.5 * uv * uv)
     c = _INV_SQRT2PI / s
     dex_dx, dey_dy = -c * (pu - pm), -c * (qu - qm)
     dex_ds, dey_ds = -c * (up * pu - um * pm), -c * (vp * qu - vm * qm)
@@ -251,14 +252,14 @@ def psf_fit(image: np.ndarray, xy0: np.ndarray, background: np.ndarray, *, noise
     data = data.reshape(N, -1)
     mask = mask.reshape(N, -1)
     var0 = noise ** 2
-    edges = (xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5)
+    edges = np.stack([xs + 0.5, xs - 0.5, ys + 0.5, ys - 0.5])
     every = np.arange(N)
 
     def state(i, p):
         """Model, Jacobian (n, P, 5), weights and chi^2 of stars ``i`` at parameters ``p``."""
         whole = len(i) == N  # i is every star, in order: no gathering
         M, J = _gauss_model(xs if whole else xs[i], ys if whole else ys[i], p, True,
-                            edges if whole else tuple(e[i] for e in edges))
+                            edges if whole else edges[:, i])
         M = M.reshape(len(i), -1)
         m, d = (mask, data) if whole else (mask[i], data[i])
         excess = np.maximum(M - p[:, 4, None], 0.0)
