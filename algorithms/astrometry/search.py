@@ -153,13 +153,16 @@ def _integer_means_2x2(img: np.ndarray) -> np.ndarray:
     """Means of the 2 x 2 blocks of an 8- or 16-bit image (even height and width) as float32:
     the block sums are exact integers and a quarter of one is exact, so these are the very
     numbers the area resize of the float32 image gives, without making that image."""
-    if img.dtype == np.uint8 and img.flags.c_contiguous:
-        pairs = img.view("<u2")  # byte pairs of a row: the even column is the low byte
-        sums = (pairs & 0xFF) + (pairs >> 8)
+    if img.dtype == np.uint8:
+        # the rows' pairs summed by OpenCV, then the columns' pairs of those 16-bit sums
+        rows = cv2.add(img[0::2], img[1::2], dtype=cv2.CV_16U)
+        pairs = rows.view(np.uint32)  # two neighbouring 16-bit sums, added below
+        sums = pairs & 0xFFFF
+        sums += pairs >> 16
     else:
         wide = img.astype(np.uint32)
         sums = wide[:, 0::2] + wide[:, 1::2]
-    sums = sums[0::2] + sums[1::2]
+        sums = sums[0::2] + sums[1::2]
     out = sums.astype(np.float32)
     out *= np.float32(0.25)
     return out
