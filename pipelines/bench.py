@@ -241,7 +241,7 @@ def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
     rss = [r["driver_rss_mib"] for r in runs.values()] + [
         w for r in runs.values() for w in r["worker_rss_mib"]]
     return {
-        "scenario": scenario, "seed": seed, "pairs": n_pairs, "frame_shape": [1568, 2352],
+        "scenario": scenario, "seed": seed, "pairs": n_pairs, "frame_shape": _frame_shape(scenario),
         "stages": _stage_medians(base, n_pairs),
         "end_to_end_s_per_pair": base["seconds"] / n_pairs * least,
         "pairs_per_s": rate,
@@ -262,6 +262,13 @@ def run_bench(pairs: int = 300, seed: int = 11, scenario: str = "paper",
         "detections": {k: r["detections"] for k, r in runs.items()},
         "targets": TARGETS, "paper_s_per_pair": PAPER_S_PER_PAIR,
     }
+
+
+def _frame_shape(scenario: str) -> list[int]:
+    from pipelines.simulate import get_scenario
+
+    sc = get_scenario(scenario)
+    return [sc.height_px, sc.width_px]
 
 
 def _efficiency(rate: dict[str, float], most: int, least: int) -> float | None:

@@ -63,7 +63,8 @@ def format_bench(b: dict, ref: dict | None = None) -> str:
     t = b["targets"]
     ref = ref if comparable(b, ref) else None
     r = ref or {}
-    lines = [f"night benchmark: {b['pairs']} pairs of 2352 x 1568 frames ({b['scenario']} "
+    h, w = b.get("frame_shape", (1568, 2352))
+    lines = [f"night benchmark: {b['pairs']} pairs of {w} x {h} frames ({b['scenario']} "
              f"scenario, seed {b['seed']})"
              + ("" if ref else "; no recorded figures of this night to compare with"),
              f"  {'stage':12s} {'median':>10s}  {'per':20s} target"]

@@ -10,6 +10,7 @@ import pandas as pd
 
 from algorithms.orbits import OrbitsConfig, fit_track
 from geometry import Station, parse_tles
+from schemas import get_artifact
 
 from ..base import Connection, Stage, register_stage
 
@@ -77,8 +78,13 @@ def _catalog(io) -> dict[int, Any]:
 
 
 def _failed(unit, track, n: int, reason: str) -> dict[str, Any]:
-    return {"track_id": unit, "object_id": track.object_id, "correlated": bool(track.correlated),
-            "status": "failed", "reason": reason, "n_obs": n}
+    """A track without an orbit: its row with every orbit column empty (a night whose tracks
+    all fail still writes the whole table)."""
+    row: dict[str, Any] = dict.fromkeys(get_artifact("orbits").schema.names)
+    row.update({"track_id": unit, "object_id": track.object_id,
+                "correlated": bool(track.correlated), "status": "failed", "reason": reason,
+                "n_obs": n})
+    return row
 
 
 def orbit_rows(unit: str, track, rows: pd.DataFrame, stations: dict[str, Station],
