@@ -1,6 +1,7 @@
 """Imported by every dask worker of a LocalCluster when it starts: the stages and the geometry
 core (with its IERS table) are loaded once, before the first unit, not inside its timing (so
-is matplotlib, for the report's figures); and OpenCV keeps to one thread, since the cluster
+are matplotlib, for the report's figures, and the blind solver, which calibrate imports only
+when a frame needs it); and OpenCV keeps to one thread, since the cluster
 already runs one worker per core (two workers with a thread pool each on two cores cost a
 quarter of the time in contention).
 
@@ -22,6 +23,9 @@ import cv2
 import matplotlib.backends.backend_agg  # noqa: F401
 import matplotlib.figure  # noqa: F401
 
+# calibrate imports the blind solver only when a frame needs it: 0.3 s (scipy.stats) that
+# every worker's first unit paid
+import algorithms.astrometry.blind  # noqa: F401
 import geometry  # noqa: F401
 import stages  # noqa: F401
 
