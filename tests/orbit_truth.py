@@ -13,6 +13,7 @@ from pathlib import Path
 import astropy.units as u
 import numpy as np
 import pandas as pd
+import pytest
 from astropy.coordinates import GCRS, ITRS, TEME, CartesianDifferential, CartesianRepresentation
 from astropy.time import Time
 from sgp4.api import Satrec
@@ -29,7 +30,11 @@ STATIONS = {
 
 
 def element_set(satnum: int) -> tuple[str, str]:
-    """The two lines of catalog number ``satnum`` in the night's real element sets."""
+    """The two lines of catalog number ``satnum`` in the night's real element sets (the test
+    skips where ../shared is absent)."""
+    if not TLE_FILE.is_file():
+        pytest.skip(f"{TLE_FILE} absent: the night's real element sets live outside the "
+                    "repository (CI has them)")
     lines = TLE_FILE.read_text().splitlines()
     for i, line in enumerate(lines):
         if line.startswith("1 ") and int(line[2:7]) == satnum:

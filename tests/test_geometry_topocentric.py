@@ -12,6 +12,7 @@ from pathlib import Path
 
 import astropy.units as u
 import numpy as np
+import pytest
 from astropy.coordinates import GCRS, ITRS, CartesianRepresentation
 from astropy.time import Time
 
@@ -35,6 +36,9 @@ def _gcrs_km(xyz_km, t: Time) -> np.ndarray:
 
 
 def _case():
+    if not TLE.is_file():
+        pytest.skip(f"{TLE} absent: the night's real element sets live outside the repository "
+                    "(CI has them)")
     tles = parse_tles(TLE.read_text().splitlines())[:6]
     t = Time("2012-10-22T20:15:00", scale="utc") + np.arange(3) * 600 * u.s
     st = propagate_itrs(tles, t)
