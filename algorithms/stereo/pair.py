@@ -171,18 +171,18 @@ def triangulate_pair(t: PairTables, manifest, config: TriangulateConfig,
         t_left = t.pair.t_mid - pd.Timedelta(int(round(dt * 0.5e9)), unit="ns")
         seen = observed_columns(left, right, res, det, cams, t_left, dt,
                                 {"left": sig_l, "right": sig_r}, c)
-        out["detections"] = _detections_table(night, t.pair_id, t.pair, res, ids)
-        for name, values in seen.as_dict().items():
-            out["detections"][name] = values
+        out["detections"] = _detections_table(night, t.pair_id, t.pair, res, ids,
+                                               seen.as_dict())
     return _with_empty(out, status)  # with the counts and sigmas above
 
 
 def _with_empty(out: dict[str, pd.DataFrame], status: dict) -> dict[str, pd.DataFrame]:
     """The pair's three tables: its status row, and an empty table for those it has none of
     (made only then: three empty frames a pair were a tenth of triangulate's time)."""
-    return {"detections": out.get("detections", _empty("detections")),
+    det, matches = out.get("detections"), out.get("matches")
+    return {"detections": _empty("detections") if det is None else det,
             "pairs_status": pd.DataFrame([status]),
-            "matches": out.get("matches", _empty("triangulation_matches"))}
+            "matches": _empty("triangulation_matches") if matches is None else matches}
 
 
 def _matches_table(pair_id: str, left: Blobs, right: Blobs, res: MatchResult, ids,
@@ -201,8 +201,10 @@ def _matches_table(pair_id: str, left: Blobs, right: Blobs, res: MatchResult, id
         "ident_right_arcsec": dr, "ident_range_err_km": de})
 
 
-def _detections_table(night: str, pair_id: str, pair, res: MatchResult, ids) -> pd.DataFrame:
-    """The validated couples: the pair's ``detections`` rows (DESIGN.md contract)."""
+def _detections_table(night: str, pair_id: str, pair, res: MatchResult, ids,
+                      observed: dict) -> pd.DataFrame:
+    """The validated couples: the pair's ``detections`` rows (DESIGN.md contract), then the
+    ``observed`` columns (true time, directions, sigmas: :func:`.observed.observed_columns`)."""
     det = res.detections
     pos = res.position_km[det]
     return pd.DataFrame({
@@ -215,7 +217,7 @@ def _detections_table(night: str, pair_id: str, pair, res: MatchResult, ids) -> 
         "range_right_km": res.range_right_km[det],
         "epipolar_dist_px": res.epipolar_dist_px[det],
         "sigma_range_km": res.sigma_range_km[det], "object_id": ids[det],
-        "sigma_time_px": res.sigma_time_px[det]})
+        "sigma_time_px": res.sigma_time_px[det], **observed})
 
 
 def unranged_rows(pairs: pd.DataFrame, done: set[str]) -> list[dict[str, Any]]:
