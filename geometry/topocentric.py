@@ -80,16 +80,18 @@ def remove_diurnal_aberration(u_app_itrs, station_itrs_km) -> np.ndarray:
     return g / np.linalg.norm(g, axis=-1, keepdims=True)
 
 
-def topocentric_radec_deg(u_app_itrs, station_itrs_km, times):
+def topocentric_radec_deg(u_app_itrs, station_itrs_km, times, rotations=None):
     """Astrometric topocentric (ra, dec) in degrees, GCRS, of apparent ITRS directions.
 
     ``u_app_itrs`` ``(n, 3)``: camera rays (apparent directions) at the reception ``times``
     (n of them, UTC) from the station at ``station_itrs_km``. See the module docstring for
     the convention: light-time position, no aberration, GCRS axes. ra in [0, 360).
+    ``rotations``: :func:`itrs_to_gcrs_matrices` of ``times`` when the caller has them (both
+    stations of a pair share them).
     """
     g = remove_diurnal_aberration(np.atleast_2d(u_app_itrs), station_itrs_km)
     if len(g) == 0:
         return np.empty(0), np.empty(0)
-    M = itrs_to_gcrs_matrices(times)
+    M = itrs_to_gcrs_matrices(times) if rotations is None else rotations
     ra, dec = unit_to_radec(np.einsum("nij,nj->ni", M, g))
     return np.degrees(ra), np.degrees(dec)

@@ -7,11 +7,9 @@ from __future__ import annotations
 import re
 import shutil
 
-import numpy as np
 import pandas as pd
 import pytest
-from astropy.coordinates import GCRS, ITRS, CartesianRepresentation
-from astropy.time import Time
+from orbits_realchain import track_figures
 
 from pipelines.night import run_nights
 from schemas import Archive
@@ -73,32 +71,17 @@ def test_without_its_element_set_the_object_is_one_uncorrelated_track_with_its_o
     assert "<b>1 uncorrelated</b>" in page and "UCT 90000" in page
 
 
-def _gcrs_truth(archive, night, t_obs) -> np.ndarray:
-    truth = pd.read_parquet(archive.path("truth_objects", night=night)).sort_values("t_mid")
-    t = Time(truth.t_mid.dt.tz_convert(None).to_numpy("datetime64[ns]"), scale="utc")
-    # where the light left the object, as the triangulated positions and the orbit
-    itrs = ITRS(CartesianRepresentation(truth[["x_ecef_lt_km", "y_ecef_lt_km", "z_ecef_lt_km"]]
-                                        .to_numpy().T, unit="km"), obstime=t)
-    g = itrs.transform_to(GCRS(obstime=t)).cartesian.xyz.to("km").value.T
-    ts = (truth.t_mid - truth.t_mid.iloc[0]).dt.total_seconds().to_numpy()
-    want = (t_obs - truth.t_mid.iloc[0]).dt.total_seconds().to_numpy()
-    return np.stack([np.interp(want, ts, g[:, k]) for k in range(3)], axis=1)
-
-
-def test_the_orbit_is_closer_to_the_truth_than_the_detections(uncatalogued):
+def test_the_orbit_is_closer_to_the_truth_than_the_detections(processed):
     """Acceptance: 3-D rms of the orbit at the detection times at most half the detections'
-    own (both against the simulator's truth, GCRS)."""
-    archive, night = uncatalogued
-    res = pd.read_parquet(archive.path("orbit_residuals", night=night))
-    det = pd.read_parquet(archive.path("detections", night=night)).sort_values("t_obs")
-    key = ["pair_id", "x_left", "y_left"]
-    left = det[key].merge(res[res.station == res.station.iloc[0]], on=key)  # det's order
-    t = Time(det.t_obs.dt.tz_convert(None).to_numpy("datetime64[ns]"), scale="utc")
-    itrs = ITRS(CartesianRepresentation(det[["x_ecef_km", "y_ecef_km", "z_ecef_km"]]
-                                        .to_numpy().T, unit="km"), obstime=t)
-    measured = itrs.transform_to(GCRS(obstime=t)).cartesian.xyz.to("km").value.T
-    orbit = measured + left[["dx_km", "dy_km", "dz_km"]].to_numpy()
-    truth = _gcrs_truth(archive, night, det.t_obs)
-    rms = {k: float(np.sqrt((np.linalg.norm(v - truth, axis=1) ** 2).mean()))
-           for k, v in (("orbit", orbit), ("detections", measured))}
-    assert rms["orbit"] <= 0.5 * rms["detections"], rms
+    own, both against the truth element set (tests/orbits_realchain.py, the sweep's figures)."""
+    (row,) = track_figures(*processed).itertuples()
+    assert row.orbit_rms_km <= 0.5 * row.det_rms_km, row
+    assert row.covered  # the 3-sigma covariance holds the epoch error
+
+
+def test_the_catalog_element_set_is_never_used_by_the_fit(processed, uncatalogued):
+    """With its element set removed the same detections give the same orbit, bit for bit."""
+    cols = ["epoch", "x_km", "y_km", "z_km", "vx_km_s", "vy_km_s", "vz_km_s", "rms_weighted"]
+    with_set, without = (pd.read_parquet(a.path("orbits", night=n))[cols]
+                         for a, n in (processed, uncatalogued))
+    pd.testing.assert_frame_equal(with_set, without)

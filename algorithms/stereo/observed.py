@@ -37,7 +37,7 @@ import pandas as pd
 from astropy.time import Time
 
 from geometry import star_tracking_rotation
-from geometry.topocentric import topocentric_radec_deg
+from geometry.topocentric import itrs_to_gcrs_matrices, topocentric_radec_deg
 
 from .blobs import Blobs
 from .config import TriangulateConfig
@@ -149,8 +149,9 @@ def observed_columns(left: Blobs, right: Blobs, res, det: np.ndarray, cams: dict
         sig[side] = np.sqrt(perp**2 + (a * blobs.angle()[k]) ** 2
                             + sig_cal[side] ** 2) * scale
     times = Time(t_obs.tz_convert(None).to_numpy(dtype="datetime64[ns]"), scale="utc")
-    ra_l, dec_l = topocentric_radec_deg(_rays_at(cam_l, xl, yl, epoch), o_l, times)
-    ra_r, dec_r = topocentric_radec_deg(_rays_at(cam_r, xr, yr, epoch), o_r, times)
+    rot = itrs_to_gcrs_matrices(times)  # both stations see at the same times
+    ra_l, dec_l = topocentric_radec_deg(_rays_at(cam_l, xl, yl, epoch), o_l, times, rot)
+    ra_r, dec_r = topocentric_radec_deg(_rays_at(cam_r, xr, yr, epoch), o_r, times, rot)
     return ObservedColumns(t_obs, ra_l, dec_l, ra_r, dec_r, sig["left"],
                            sig["right"], sigma_along, cut)
 

@@ -83,7 +83,7 @@ class ReportStage(Stage):
         if _calibration(io) is not None:
             out.append("calibration")
         out += [f"cutout-{i:04d}" for i in range(len(self._cutout_rows(io, t.detections)))]
-        orbits = _orbits(io)
+        orbits = io.table("orbits")
         if orbits is not None and io.refs("orbit_residuals"):
             out += [f"residuals-{k}" for k in sorted(orbits.track_id[orbits.status == "ok"])]
         return out
@@ -99,7 +99,7 @@ class ReportStage(Stage):
             return {"png": calibration_plot(_calibration(io))}
         if kind == "residuals":
             res = io.table("orbit_residuals")
-            obj = _orbits(io).set_index("track_id").object_id.get(index)
+            obj = io.table("orbits").set_index("track_id").object_id.get(index)
             return {"png": residual_plot(index, str(obj), res[res.track_id == index])}
         d = self._cutout_rows(io, t.detections).iloc[int(index)]
         return {"png": self._cutout(io, d)}
@@ -120,7 +120,7 @@ class ReportStage(Stage):
                              focal_html=_focal_section(io))
         residuals = [(u.partition("-")[2], by_unit[u]["png"]) for u in sorted(by_unit)
                      if u.startswith("residuals-")]
-        page = with_orbits(page, io.table("tracks"), _orbits(io), residuals)
+        page = with_orbits(page, io.table("tracks"), io.table("orbits"), residuals)
         io.write("html", with_plan(self._timing_warned(io, page, t.detections),
                                    *self._plan(io)))
 
@@ -212,11 +212,6 @@ def _focal_section(io) -> str | None:
         return None
     figures = [(ref["station"], io.read(ref)) for ref in io.refs("focal_figures")]
     return focal_section(io.read(refs[0]).to_pandas(), figures)
-
-
-def _orbits(io) -> pd.DataFrame | None:
-    """The night's fitted orbits (None when the orbits stage has not run)."""
-    return io.table("orbits")
 
 
 def _calibration(io) -> pd.DataFrame | None:
